@@ -1,0 +1,1 @@
+"""Grammar files of the automa languages, shipped as package data of ``automa_dsl``."""
