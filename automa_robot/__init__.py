@@ -1,0 +1,1 @@
+"""The robot side: robosuite tasks, scripted experts, datasets and labels."""
