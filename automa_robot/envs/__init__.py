@@ -1,0 +1,1 @@
+"""robosuite environments for the automa tasks; importing registers them with robosuite."""

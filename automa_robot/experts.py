@@ -1,0 +1,240 @@
+"""Scripted waypoint experts on the OSC pose controller, one per task family."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from automa_robot.tasks import SORT_OBJECTS, TaskEnv
+
+OPEN, CLOSED = -1.0, 1.0
+POS_SCALE = 0.05  # metres per unit of OSC delta action
+ROT_SCALE = 0.5  # radians per unit
+Action = np.ndarray
+
+
+def gripper_down(yaw: float) -> np.ndarray:
+    """Rotation of the eef site pointing straight down with its closing (x) axis at ``yaw``."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
+
+
+def body_rotation(quat_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a MuJoCo (w, x, y, z) quaternion."""
+    w, x, y, z = quat_wxyz
+    return Rotation.from_quat([x, y, z, w]).as_matrix()
+
+
+def wrap_quarter(angle: float) -> float:
+    """``angle`` wrapped into [-pi/4, pi/4): a square's grasp yaws repeat every quarter turn."""
+    return (angle + np.pi / 4) % (np.pi / 2) - np.pi / 4
+
+
+def wrap_half(angle: float) -> float:
+    """``angle`` wrapped into [-pi/2, pi/2): a two-finger grasp repeats every half turn."""
+    return (angle + np.pi / 2) % np.pi - np.pi / 2
+
+
+class WaypointExpert:
+    """Servo the eef site through waypoints; subclasses script the task as a generator."""
+
+    max_speed = 0.6  # cap per axis, in action units; faster knocks objects over
+
+    def __init__(self, task_env: TaskEnv) -> None:
+        self.task_env = task_env
+        self.env = task_env.env
+        robot = self.env.robots[0]
+        self.site_id = robot.eef_site_id[robot.arms[0]]
+        self.gripper = robot.gripper[robot.arms[0]]
+        self.n_action = self.env.action_spec[0].shape[0]
+        self.grip = OPEN
+        self.home_yaw = self._current_yaw()
+
+    # -- state -------------------------------------------------------------------------------
+    def eef_pos(self) -> np.ndarray:
+        """World position of the eef site."""
+        return np.array(self.env.sim.data.site_xpos[self.site_id])
+
+    def eef_rot(self) -> np.ndarray:
+        """World rotation matrix of the eef site."""
+        return np.array(self.env.sim.data.site_xmat[self.site_id]).reshape(3, 3)
+
+    def _current_yaw(self) -> float:
+        closing = self.eef_rot()[:, 0]
+        return float(np.arctan2(closing[1], closing[0]))
+
+    def grasping(self, obj: object) -> bool:
+        """Both finger pads touch ``obj`` (a robosuite MujocoObject)."""
+        return bool(self.env._check_grasp(gripper=self.gripper, object_geoms=obj))
+
+    # -- motion primitives -------------------------------------------------------------------
+    def action_towards(self, target: np.ndarray, yaw: float, gain: float = 1.0) -> Action:
+        """One OSC delta action moving the site towards ``target`` at grasp ``yaw``."""
+        action = np.zeros(self.n_action)
+        delta = (target - self.eef_pos()) / POS_SCALE * gain
+        action[:3] = np.clip(delta, -self.max_speed, self.max_speed)
+        error = gripper_down(yaw) @ self.eef_rot().T
+        axis_angle = Rotation.from_matrix(error).as_rotvec()
+        action[3:6] = np.clip(axis_angle / ROT_SCALE, -0.5, 0.5)
+        action[-1] = self.grip
+        return action
+
+    def move(
+        self, target: np.ndarray, yaw: float, tol: float = 0.01, max_steps: int = 80
+    ) -> Iterator[Action]:
+        """Servo until within ``tol`` metres of ``target`` (or ``max_steps`` pass)."""
+        for _ in range(max_steps):
+            if np.linalg.norm(target - self.eef_pos()) < tol:
+                return
+            yield self.action_towards(target, yaw)
+
+    def hold(self, target: np.ndarray, yaw: float, grip: float, steps: int) -> Iterator[Action]:
+        """Keep the pose while the gripper opens or closes for ``steps`` steps."""
+        self.grip = grip
+        for _ in range(steps):
+            yield self.action_towards(target, yaw)
+
+    def plan(self) -> Iterator[Action]:
+        """The whole episode as a stream of actions; ends when the script is done."""
+        raise NotImplementedError
+
+    def actions(self) -> Iterator[Action]:
+        """Actions for the episode; the runner stops early on the step limit."""
+        yield from self.plan()
+
+
+class CubeExpert(WaypointExpert):
+    """Lift: grasp cube 0 and raise it. Stack: then carry it above cube 1 and let go."""
+
+    hover = 0.08
+    carry_height = 0.12
+    attempts = 3
+
+    def cube_yaw(self, index: int) -> float:
+        """The grasp yaw for cube ``index`` nearest the hand's home yaw."""
+        quat = self.env.sim.data.body_xquat[self.env.cube_body_ids[index]]
+        cube_x = body_rotation(quat)[:, 0]
+        cube_yaw = np.arctan2(cube_x[1], cube_x[0])
+        return self.home_yaw + wrap_quarter(cube_yaw - self.home_yaw)
+
+    def pick(self, index: int) -> Iterator[Action]:
+        """Grasp cube ``index`` and lift it clear, retrying a missed grasp."""
+        cube = self.env.cubes[index]
+        for _ in range(self.attempts):
+            pos = self.env.cube_pos(index)
+            yaw = self.cube_yaw(index)
+            self.grip = OPEN
+            above = pos + [0, 0, self.hover]
+            yield from self.move(above, yaw, tol=0.01)
+            yield from self.move(pos + [0, 0, -0.005], yaw, tol=0.006, max_steps=50)
+            yield from self.hold(pos + [0, 0, -0.005], yaw, CLOSED, 10)
+            lift_to = self.eef_pos() + [0, 0, self.carry_height - 0.02]
+            yield from self.move(lift_to, yaw, tol=0.02, max_steps=40)
+            if self.grasping(cube) and self.env.cube_pos(index)[2] > pos[2] + 0.03:
+                return
+            # A dropped or missed cube: open, back off upwards, and aim again.
+            yield from self.hold(self.eef_pos() + [0, 0, 0.03], yaw, OPEN, 8)
+
+    def plan(self) -> Iterator[Action]:
+        yield from self.pick(0)
+        if self.env.success_mode == "lift":
+            yield from self.hold(self.eef_pos(), self._current_yaw(), CLOSED, 5)
+            return
+        yaw = self._current_yaw()
+        for _ in range(self.attempts):
+            base = self.env.cube_pos(1)
+            half = self.env.half_sizes[0] + self.env.half_sizes[1]
+            yield from self.move(base + [0, 0, half + 0.06], yaw, tol=0.008)
+            yield from self.move(base + [0, 0, half + 0.008], yaw, tol=0.004, max_steps=40)
+            place = self.eef_pos()
+            yield from self.hold(place, yaw, OPEN, 8)
+            yield from self.move(place + [0, 0, 0.06], yaw, tol=0.02, max_steps=30)
+            if self.task_env.success():
+                return
+            if not self.grasping(self.env.cubes[0]):
+                yield from self.pick(0)
+                yaw = self._current_yaw()
+
+
+# Half extents of each PickPlace object's collision box in its own frame (x, y, z), metres.
+SORT_EXTENTS = {
+    "milk": (0.02, 0.02, 0.072),
+    "bread": (0.02, 0.024, 0.024),
+    "cereal": (0.015, 0.05, 0.075),
+    "can": (0.025, 0.025, 0.04),
+}
+SAFE_Z = 1.06  # travel height: above the tallest object standing in a bin
+REACH = 0.80  # a goal farther than this from the base is pulled in
+
+
+class SortExpert(WaypointExpert):
+    """Pick the named object top-down across its narrow side, carry high, drop in its compartment."""
+
+    attempts = 3
+
+    def __init__(self, task_env: TaskEnv) -> None:
+        super().__init__(task_env)
+        self.target = self.env.target_index
+        self.name = SORT_OBJECTS[self.target]
+        self.obj = self.env.objects[self.target]
+        self.base = np.array(self.env.robots[0].base_pos)
+
+    def grasp_yaw(self) -> float:
+        """Close across the object's narrow horizontal side, the yaw nearest home."""
+        quat = self.env.sim.data.body_xquat[self.env.obj_body_id[self.obj.name]]
+        rot = body_rotation(quat)
+        ex, ey, _ = SORT_EXTENTS[self.name]
+        narrow_axis = rot[:, 0] if ex <= ey else rot[:, 1]
+        yaw = np.arctan2(narrow_axis[1], narrow_axis[0])
+        return self.home_yaw + wrap_half(yaw - self.home_yaw)
+
+    def within_reach(self, goal: np.ndarray) -> np.ndarray:
+        """``goal`` pulled horizontally towards the base until within REACH."""
+        offset = goal[:2] - self.base[:2]
+        distance = np.linalg.norm(offset)
+        if distance <= REACH:
+            return goal
+        pulled = goal.copy()
+        pulled[:2] = self.base[:2] + offset * REACH / distance
+        return pulled
+
+    def pick(self) -> Iterator[Action]:
+        """Grasp the object and raise it to the travel height, retrying a miss."""
+        for _ in range(self.attempts):
+            pos = self.env.object_pos(self.target)
+            yaw = self.grasp_yaw()
+            height = SORT_EXTENTS[self.name][2]
+            # Grip tall objects below their top so they do not pivot out of the fingers.
+            grip_z = pos[2] + min(0.0, height - 0.04) * 0.5
+            self.grip = OPEN
+            yield from self.move(np.array([pos[0], pos[1], SAFE_Z]), yaw, tol=0.015)
+            yield from self.move(np.array([pos[0], pos[1], grip_z]), yaw, tol=0.007, max_steps=60)
+            yield from self.hold(self.eef_pos(), yaw, CLOSED, 12)
+            up = self.eef_pos()
+            up[2] = SAFE_Z
+            yield from self.move(up, yaw, tol=0.02, max_steps=60)
+            if self.grasping(self.obj) and self.env.object_pos(self.target)[2] > pos[2] + 0.05:
+                return
+            yield from self.hold(self.eef_pos(), yaw, OPEN, 8)
+
+    def plan(self) -> Iterator[Action]:
+        yield from self.pick()
+        yaw = self._current_yaw()
+        goal = self.within_reach(self.env.target_bin_pos())
+        hanging = self.eef_pos()[2] - self.env.object_pos(self.target)[2]
+        above = np.array([goal[0], goal[1], SAFE_Z])
+        yield from self.move(above, yaw, tol=0.015, max_steps=100)
+        drop_z = goal[2] + SORT_EXTENTS[self.name][2] + hanging + 0.03
+        yield from self.move(np.array([goal[0], goal[1], max(drop_z, goal[2] + 0.1)]), yaw,
+                             tol=0.01, max_steps=40)
+        yield from self.hold(self.eef_pos(), yaw, OPEN, 10)
+        yield from self.move(above, yaw, tol=0.02, max_steps=40)
+
+
+def make_expert(task_env: TaskEnv) -> WaypointExpert:
+    """The scripted expert for ``task_env``'s task, set up for its current episode."""
+    if task_env.spec.name.startswith("sort"):
+        return SortExpert(task_env)
+    return CubeExpert(task_env)

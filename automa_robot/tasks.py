@@ -1,0 +1,248 @@
+"""The five automa tasks: scene, per-episode instruction and slots, and success check."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from automa_robot.palette import PALETTE, rgba
+from automa_robot.sim import apply_fast_render, configure_runtime, controller_config
+
+DEFAULT_ROBOT = "Panda"
+DEFAULT_CAMERA = "agentview"
+SORT_OBJECTS = ("milk", "bread", "cereal", "can")
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """Static description of a task, as listed by ``automa tasks``."""
+
+    name: str
+    instruction: str
+    slots: tuple[str, ...]
+    distractors: int
+    success: str
+    paper_demos: int
+    paper_steps: int
+    max_steps: int
+
+
+TASKS: dict[str, TaskSpec] = {
+    spec.name: spec
+    for spec in (
+        TaskSpec(
+            "lift", "lift the {object} block", ("object",), 0,
+            "the cube's centre is more than 4 cm above the table top", 300, 64, 200,
+        ),
+        TaskSpec(
+            "stack", "stack the {top} block on the {bottom} block", ("top", "bottom"), 0,
+            "the top cube rests on the bottom cube (touching, centred within its footprint, "
+            "height gap = sum of half sizes within 1.2 cm) and the gripper has let go",
+            300, 88, 300,
+        ),
+        TaskSpec(
+            "stack_dist", "stack the {top} block on the {bottom} block", ("top", "bottom"), 3,
+            "as stack; the three distractor cubes do not matter", 1800, 97, 300,
+        ),
+        TaskSpec(
+            "sort", "put the {object} in its bin", ("object",), 0,
+            "the object's origin is inside its bin-2 compartment, 0-10 cm above the bin floor, "
+            "with the gripper more than 4.24 cm away", 300, 221, 500,
+        ),
+        TaskSpec(
+            "sort_dist", "put the {object} in its bin", ("object",), 3,
+            "as sort, and none of the other three objects is inside any compartment",
+            1800, 193, 500,
+        ),
+    )
+}
+
+
+@dataclass
+class Episode:
+    """What one reset drew: the instruction, its slot values and the labelled objects."""
+
+    seed: int
+    instruction: str
+    slots: dict[str, str]
+    object_names: list[str]
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def task_spec(name: str) -> TaskSpec:
+    """The spec of task ``name``; KeyError lists the known names."""
+    if name not in TASKS:
+        raise KeyError(f"unknown task {name!r}; known tasks: {', '.join(TASKS)}")
+    return TASKS[name]
+
+
+class TaskEnv:
+    """One task's robosuite env with per-episode sampling of instruction, slots and layout."""
+
+    def __init__(
+        self,
+        task: str,
+        robot: str = DEFAULT_ROBOT,
+        image_size: int = 128,
+        camera: str = DEFAULT_CAMERA,
+        fast_render: bool = True,
+    ) -> None:
+        configure_runtime()
+        self.spec = task_spec(task)
+        self.robot = robot
+        self.camera = camera
+        self.image_size = image_size
+        self.env_kwargs = self._env_kwargs(fast_render)
+        self.env = _make_env(self.spec.name, self.env_kwargs)
+        if fast_render:
+            apply_fast_render(self.env)
+        self.episode: Episode | None = None
+        self.last_obs: dict[str, Any] = {}
+
+    def _env_kwargs(self, fast_render: bool) -> dict[str, Any]:
+        uses_camera = self.image_size > 0
+        return {
+            "robots": self.robot,
+            "controller_configs": controller_config(self.robot),
+            "has_renderer": False,
+            "has_offscreen_renderer": uses_camera,
+            "use_camera_obs": uses_camera,
+            "camera_names": self.camera,
+            "camera_heights": max(self.image_size, 1),
+            "camera_widths": max(self.image_size, 1),
+            "ignore_done": True,
+            # A hard reset rebuilds the model and the GL context: 1.5 s, and it drops the
+            # fast render settings. Per-episode variation is set on the live model instead.
+            "hard_reset": not fast_render,
+            **_TASK_KWARGS[self.spec.name],
+        }
+
+    @property
+    def env_name(self) -> str:
+        """The robosuite class name (registered on import of ``automa_robot.envs``)."""
+        return type(self.env).__name__
+
+    def reset(self, seed: int) -> Episode:
+        """Start the episode for ``seed``: draw slots, recolour or pick objects, lay out the scene."""
+        rng = np.random.default_rng(seed)
+        episode = _SAMPLERS[self.spec.name](self, rng, seed)
+        self.env.episode_rng = rng
+        self.last_obs = self.env.reset()
+        # PickPlace objects are placed in the air and drop; let them come to rest.
+        if self.spec.name.startswith("sort"):
+            self._settle()
+        self.episode = episode
+        return episode
+
+    def _settle(self, steps: int = 10) -> None:
+        hold = np.zeros(self.env.action_spec[0].shape)
+        hold[-1] = -1.0
+        for _ in range(steps):
+            self.last_obs, *_ = self.env.step(hold)
+        self.env.timestep = 0
+
+    def step(self, action: np.ndarray) -> tuple[dict[str, Any], float]:
+        """Apply one action; return the new observation and reward."""
+        self.last_obs, reward, _, _ = self.env.step(action)
+        return self.last_obs, float(reward)
+
+    def success(self) -> bool:
+        """The task's success check (see ``TaskSpec.success``) on the current simulator state."""
+        return bool(self.env._check_success())
+
+    def object_points(self) -> np.ndarray:
+        """World positions (K, 3) of the episode's labelled objects, in ``object_names`` order."""
+        assert self.episode is not None, "reset first"
+        return np.stack([self._point(name) for name in self.episode.object_names])
+
+    def object_root_bodies(self) -> list[int | None]:
+        """Root body id of each labelled object, or None for a place (the target bin)."""
+        assert self.episode is not None, "reset first"
+        return [self._root_body(name) for name in self.episode.object_names]
+
+    def _point(self, name: str) -> np.ndarray:
+        if self.spec.name.startswith("sort"):
+            if name == "bin":
+                return self.env.target_bin_pos()
+            return self.env.object_pos(SORT_OBJECTS.index(name))
+        return self.env.cube_pos(self.episode.extra["cube_of"][name])
+
+    def _root_body(self, name: str) -> int | None:
+        if self.spec.name.startswith("sort"):
+            if name == "bin":
+                return None
+            obj = self.env.objects[SORT_OBJECTS.index(name)]
+            return int(self.env.obj_body_id[obj.name])
+        return int(self.env.cube_body_ids[self.episode.extra["cube_of"][name]])
+
+    def close(self) -> None:
+        """Free the simulator and its GL context."""
+        self.env.close()
+
+
+def _make_env(task: str, kwargs: dict[str, Any]) -> Any:
+    from automa_robot.envs.cubes import CubeTable
+    from automa_robot.envs.sort import SortBins
+
+    cls = SortBins if task.startswith("sort") else CubeTable
+    return cls(**kwargs)
+
+
+_TASK_KWARGS: dict[str, dict[str, Any]] = {
+    "lift": {"half_sizes": (0.02,), "success_mode": "lift", "placement_range": 0.08},
+    "stack": {"half_sizes": (0.02, 0.025), "success_mode": "stack", "placement_range": 0.08},
+    "stack_dist": {
+        "half_sizes": (0.02, 0.025, 0.02, 0.02, 0.02),
+        "success_mode": "stack",
+        "placement_range": 0.15,
+    },
+    "sort": {"distractors": False},
+    "sort_dist": {"distractors": True},
+}
+
+
+def _sample_cubes(task_env: TaskEnv, rng: np.random.Generator, seed: int) -> Episode:
+    """Colours for each cube; cube 0 is the one to move, cube 1 the one to stack on."""
+    n_cubes = len(task_env.env.half_sizes)
+    colours = [str(c) for c in rng.choice(list(PALETTE), size=n_cubes, replace=False)]
+    task_env.env.next_rgba = [rgba(c) for c in colours]
+    if task_env.spec.name == "lift":
+        slots = {"object": colours[0]}
+    else:
+        slots = {"top": colours[0], "bottom": colours[1]}
+    return Episode(
+        seed=seed,
+        instruction=task_env.spec.instruction.format(**slots),
+        slots={"task": task_env.spec.name, **slots},
+        object_names=colours,
+        extra={"cube_of": {c: i for i, c in enumerate(colours)}},
+    )
+
+
+def _sample_sort(task_env: TaskEnv, rng: np.random.Generator, seed: int) -> Episode:
+    """The named object; with distractors the other three stay on the table."""
+    target = int(rng.integers(len(SORT_OBJECTS)))
+    task_env.env.target_index = target
+    slots = {"object": SORT_OBJECTS[target]}
+    if task_env.spec.distractors:
+        names = [SORT_OBJECTS[target]] + [o for o in SORT_OBJECTS if o != SORT_OBJECTS[target]]
+    else:
+        names = [SORT_OBJECTS[target]]
+    return Episode(
+        seed=seed,
+        instruction=task_env.spec.instruction.format(**slots),
+        slots={"task": task_env.spec.name, **slots},
+        object_names=names + ["bin"],
+    )
+
+
+_SAMPLERS: dict[str, Callable[[TaskEnv, np.random.Generator, int], Episode]] = {
+    "lift": _sample_cubes,
+    "stack": _sample_cubes,
+    "stack_dist": _sample_cubes,
+    "sort": _sample_sort,
+    "sort_dist": _sample_sort,
+}
