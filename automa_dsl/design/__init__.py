@@ -1,0 +1,1 @@
+"""`automa design`: LLM-authored hierarchies with a validate-and-repair loop."""
