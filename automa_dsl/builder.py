@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 from automa_dsl.diagnostics import Diagnostic, Span, did_you_mean
 from automa_dsl.model import (
@@ -355,7 +356,7 @@ class _Builder:
         sources: list[Source] = []
         for position, source in enumerate(item.sources or ()):
             self.source_map.set(source.name.span, *key, "source", position)
-            focus = None
+            focus: Literal["label"] | None = None
             if source.focus is not None:
                 self.source_map.set(source.focus.span, *key, "focus", position)
                 if source.focus.value != "label":

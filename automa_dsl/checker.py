@@ -133,61 +133,67 @@ class _Checker:
     def types(self) -> None:
         for index, item in enumerate(self.h.inputs):
             key = ("input", index, "type")
-            t = item.type
-            if isinstance(t, TextType) and t.tokens == 0:
+            input_type = item.type
+            if isinstance(input_type, TextType) and input_type.tokens == 0:
                 self.report(
                     "E205", "`text` needs at least one token", key, "write `tokens=N` with N > 0"
                 )
-            elif isinstance(t, ImageType):
-                if 0 in (t.height, t.width, t.patch):
-                    self.report("E205", "an image's size and patch must be positive", key)
-                elif t.height % t.patch or t.width % t.patch:
-                    fits = [
-                        p
-                        for p in range(1, min(t.height, t.width) + 1)
-                        if t.height % p == 0 and t.width % p == 0
-                    ]
-                    closest = min(fits, key=lambda p: (abs(p - t.patch), p))
-                    self.report(
-                        "E205",
-                        f"patch {t.patch} does not divide the image size {t.height}x{t.width}",
-                        key,
-                        hint=f"use a patch that divides both, e.g. `patch={closest}`",
-                    )
-            elif isinstance(t, VectorType) and t.size == 0:
+            elif isinstance(input_type, ImageType):
+                self.image(input_type, key)
+            elif isinstance(input_type, VectorType) and input_type.size == 0:
                 self.report(
                     "E205", "`vector(0)` has zero width", key, "write `vector(N)` with N > 0"
                 )
         for index, module in enumerate(self.h.modules):
             key = ("module", index, "type")
-            t = module.type
-            if isinstance(t, CategoryType):
-                if not t.classes:
+            module_type = module.type
+            if isinstance(module_type, CategoryType):
+                if not module_type.classes:
                     self.report(
                         "E205",
                         "a category needs at least one class",
                         key,
                         "list the classes, e.g. `category(red, green)`",
                     )
-                repeated = [c for c, n in Counter(t.classes).items() if n > 1]
+                repeated = [c for c, n in Counter(module_type.classes).items() if n > 1]
                 for name in repeated:
                     self.report(
                         "E205", f"class `{name}` is listed twice", key, "list each class once"
                     )
-                for name in t.classes:
+                for name in module_type.classes:
                     if not _IDENTIFIER.match(name):
                         self.report("E205", f"class `{name}` is not a name", key)
-            elif isinstance(t, VectorType) and t.size == 0:
+            elif isinstance(module_type, VectorType) and module_type.size == 0:
                 self.report(
                     "E205", "`vector(0)` has zero width", key, "write `vector(N)` with N > 0"
                 )
-            elif isinstance(t, ActionType):
-                if t.size == 0:
+            elif isinstance(module_type, ActionType):
+                if module_type.size == 0:
                     self.report(
                         "E205", "`action(0)` has zero width", key, "write `action(N)` with N > 0"
                     )
-                if t.horizon == 0:
+                if module_type.horizon == 0:
                     self.report("E205", "an action horizon must be at least 1", key)
+
+    def image(self, image: ImageType, key: tuple[object, ...]) -> None:
+        if 0 in (image.height, image.width, image.patch):
+            self.report("E205", "an image's size and patch must be positive", key)
+            return
+        if image.height % image.patch == 0 and image.width % image.patch == 0:
+            return
+        # Suggest the divisor of both sides nearest to what was written.
+        fits = [
+            size
+            for size in range(1, min(image.height, image.width) + 1)
+            if image.height % size == 0 and image.width % size == 0
+        ]
+        closest = min(fits, key=lambda size: (abs(size - image.patch), size))
+        self.report(
+            "E205",
+            f"patch {image.patch} does not divide the image size {image.height}x{image.width}",
+            key,
+            hint=f"use a patch that divides both, e.g. `patch={closest}`",
+        )
 
     # -- references ---------------------------------------------------------
 
@@ -289,13 +295,11 @@ class _Checker:
             )
             return
         if label.kind == "slot" and label.slot not in slots:
-            hint = did_you_mean(label.slot, slots)
-            if hint is None:
-                hint = (
-                    "the instruction names " + ", ".join(f"`{{{s}}}`" for s in slots)
-                    if slots
-                    else "put `{" + label.slot + "}` into the instruction"
-                )
+            hint = did_you_mean(label.slot, slots) or (
+                "the instruction names " + ", ".join(f"`{{{s}}}`" for s in slots)
+                if slots
+                else "put `{" + label.slot + "}` into the instruction"
+            )
             self.report(
                 "E202",
                 f"`slot({label.slot})` names no `{{{label.slot}}}` in the instruction",

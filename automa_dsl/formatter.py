@@ -132,11 +132,9 @@ def _anchors(hierarchy: Hierarchy, source_map: SourceMap, end_line: int | None) 
     for keyword in ("version", "parent", "instruction", "output"):
         add(keyword, keyword)
     for index, item in enumerate(hierarchy.inputs):
-        doc_path = ("input", index, "doc")
-        main_end = ("input", index, "type")
-        add(f"input {index}", "input", index, end_path=main_end)
+        add(f"input {index}", "input", index, end_path=("input", index, "type"))
         if item.doc is not None:
-            add(f"input {index} doc", *doc_path)
+            add(f"input {index} doc", "input", index, "doc")
     for index, module in enumerate(hierarchy.modules):
         base = ("module", index)
         main_end = next(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 from pydantic import ValidationError
+from pydantic_core import ErrorDetails
 
 from automa_dsl.checker import check
 from automa_dsl.diagnostics import Diagnostic, HierError
@@ -26,8 +27,8 @@ def json_schema() -> dict[str, object]:
     return schema
 
 
-def _location(error: dict[str, object]) -> str:
-    return ".".join(str(part) for part in error.get("loc", ())) or "(top level)"  # type: ignore[union-attr]
+def _location(error: ErrorDetails) -> str:
+    return ".".join(str(part) for part in error["loc"]) or "(top level)"
 
 
 def from_json(text: str | bytes, file: str | None = None) -> Hierarchy:
@@ -61,7 +62,7 @@ def from_json(text: str | bytes, file: str | None = None) -> Hierarchy:
         diagnostics = [
             Diagnostic(
                 "E001",
-                f"at `{_location(item)}`: {item['msg']}",  # type: ignore[arg-type]
+                f"at `{_location(item)}`: {item['msg']}",
                 file=file,
                 hint="see `automa schema` for the expected shape",
             )
