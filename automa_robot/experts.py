@@ -158,19 +158,12 @@ class CubeExpert(WaypointExpert):
                 yaw = self._current_yaw()
 
 
-# Half extents of each PickPlace object's collision box in its own frame (x, y, z), metres.
-SORT_EXTENTS = {
-    "milk": (0.02, 0.02, 0.072),
-    "bread": (0.02, 0.024, 0.024),
-    "cereal": (0.015, 0.05, 0.075),
-    "can": (0.025, 0.025, 0.04),
-}
 SAFE_Z = 1.06  # travel height: above the tallest object standing in a bin
 REACH = 0.80  # a goal farther than this from the base is pulled in
 
 
 class SortExpert(WaypointExpert):
-    """Pick the named object top-down across its narrow side, carry high, drop in its compartment."""
+    """Pick the named object top-down across its narrow side, carry it high, drop it in place."""
 
     attempts = 3
 
@@ -180,12 +173,16 @@ class SortExpert(WaypointExpert):
         self.name = SORT_OBJECTS[self.target]
         self.obj = self.env.objects[self.target]
         self.base = np.array(self.env.robots[0].base_pos)
+        model = self.env.sim.model
+        self.geom_id = model.geom_name2id(self.obj.contact_geoms[0])
+        # Half extents of the collision mesh's box, in the geom's own frame.
+        self.extents = np.array(model.geom_aabb[self.geom_id][3:])
 
     def grasp_yaw(self) -> float:
         """Close across the object's narrow horizontal side, the yaw nearest home."""
-        quat = self.env.sim.data.body_xquat[self.env.obj_body_id[self.obj.name]]
-        rot = body_rotation(quat)
-        ex, ey, _ = SORT_EXTENTS[self.name]
+        # The mesh geoms are rotated inside their bodies, so read the geom's own frame.
+        rot = np.array(self.env.sim.data.geom_xmat[self.geom_id]).reshape(3, 3)
+        ex, ey, _ = self.extents
         narrow_axis = rot[:, 0] if ex <= ey else rot[:, 1]
         yaw = np.arctan2(narrow_axis[1], narrow_axis[0])
         return self.home_yaw + wrap_half(yaw - self.home_yaw)
@@ -205,7 +202,7 @@ class SortExpert(WaypointExpert):
         for _ in range(self.attempts):
             pos = self.env.object_pos(self.target)
             yaw = self.grasp_yaw()
-            height = SORT_EXTENTS[self.name][2]
+            height = self.extents[2]
             # Grip tall objects below their top so they do not pivot out of the fingers.
             grip_z = pos[2] + min(0.0, height - 0.04) * 0.5
             self.grip = OPEN
@@ -226,7 +223,7 @@ class SortExpert(WaypointExpert):
         hanging = self.eef_pos()[2] - self.env.object_pos(self.target)[2]
         above = np.array([goal[0], goal[1], SAFE_Z])
         yield from self.move(above, yaw, tol=0.015, max_steps=100)
-        drop_z = goal[2] + SORT_EXTENTS[self.name][2] + hanging + 0.03
+        drop_z = goal[2] + self.extents[2] + hanging + 0.03
         yield from self.move(np.array([goal[0], goal[1], max(drop_z, goal[2] + 0.1)]), yaw,
                              tol=0.01, max_steps=40)
         yield from self.hold(self.eef_pos(), yaw, OPEN, 10)

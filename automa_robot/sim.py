@@ -30,7 +30,14 @@ def configure_runtime() -> None:
     # Row 0 at the top of the image, as in OpenCV and every image library; the labels assume it.
     macros.IMAGE_CONVENTION = "opencv"
     macros.CONSOLE_LOGGING_LEVEL = "ERROR"
+    import contextlib
+    import io
+
     import robosuite  # noqa: F401  (import after the macros so they take effect)
+
+    # robosuite.wrappers prints a gym notice on import; gym is not used here.
+    with contextlib.redirect_stdout(io.StringIO()):
+        import robosuite.wrappers  # noqa: F401
 
     logging.getLogger("robosuite_logs").setLevel(logging.ERROR)
     for handler in logging.getLogger("robosuite_logs").handlers:

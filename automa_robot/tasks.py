@@ -95,38 +95,15 @@ class TaskEnv:
         self.robot = robot
         self.camera = camera
         self.image_size = image_size
-        self.env_kwargs = self._env_kwargs(fast_render)
+        self.env_kwargs = build_env_kwargs(self.spec.name, robot, image_size, camera, fast_render)
         self.env = _make_env(self.spec.name, self.env_kwargs)
         if fast_render:
             apply_fast_render(self.env)
         self.episode: Episode | None = None
         self.last_obs: dict[str, Any] = {}
 
-    def _env_kwargs(self, fast_render: bool) -> dict[str, Any]:
-        uses_camera = self.image_size > 0
-        return {
-            "robots": self.robot,
-            "controller_configs": controller_config(self.robot),
-            "has_renderer": False,
-            "has_offscreen_renderer": uses_camera,
-            "use_camera_obs": uses_camera,
-            "camera_names": self.camera,
-            "camera_heights": max(self.image_size, 1),
-            "camera_widths": max(self.image_size, 1),
-            "ignore_done": True,
-            # A hard reset rebuilds the model and the GL context: 1.5 s, and it drops the
-            # fast render settings. Per-episode variation is set on the live model instead.
-            "hard_reset": not fast_render,
-            **_TASK_KWARGS[self.spec.name],
-        }
-
-    @property
-    def env_name(self) -> str:
-        """The robosuite class name (registered on import of ``automa_robot.envs``)."""
-        return type(self.env).__name__
-
     def reset(self, seed: int) -> Episode:
-        """Start the episode for ``seed``: draw slots, recolour or pick objects, lay out the scene."""
+        """Start the episode for ``seed``: draw the slots, set up the objects, lay out the scene."""
         rng = np.random.default_rng(seed)
         episode = _SAMPLERS[self.spec.name](self, rng, seed)
         self.env.episode_rng = rng
@@ -181,6 +158,33 @@ class TaskEnv:
     def close(self) -> None:
         """Free the simulator and its GL context."""
         self.env.close()
+
+
+def build_env_kwargs(
+    task: str, robot: str, image_size: int, camera: str = DEFAULT_CAMERA, fast_render: bool = True
+) -> dict[str, Any]:
+    """The keyword arguments the task's robosuite env class is constructed with."""
+    uses_camera = image_size > 0
+    return {
+        "robots": robot,
+        "controller_configs": controller_config(robot),
+        "has_renderer": False,
+        "has_offscreen_renderer": uses_camera,
+        "use_camera_obs": uses_camera,
+        "camera_names": camera,
+        "camera_heights": max(image_size, 1),
+        "camera_widths": max(image_size, 1),
+        "ignore_done": True,
+        # A hard reset rebuilds the model and the GL context (about 1.5 s) and drops the
+        # fast render settings; per-episode variation is set on the live model instead.
+        "hard_reset": not fast_render,
+        **_TASK_KWARGS[task],
+    }
+
+
+def env_class_name(task: str) -> str:
+    """The robosuite env class behind ``task`` (registered by importing automa_robot.envs)."""
+    return "SortBins" if task.startswith("sort") else "CubeTable"
 
 
 def _make_env(task: str, kwargs: dict[str, Any]) -> Any:

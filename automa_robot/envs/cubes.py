@@ -92,7 +92,9 @@ class CubeTable(ManipulationEnv):
 
         @sensor(modality="object")
         def cubes_quat(obs_cache: dict) -> np.ndarray:
-            quats = [convert_quat(self.sim.data.body_xquat[b], to="xyzw") for b in self.cube_body_ids]
+            quats = [
+                convert_quat(self.sim.data.body_xquat[b], to="xyzw") for b in self.cube_body_ids
+            ]
             return np.concatenate(quats)
 
         for s in (cubes_pos, cubes_quat):

@@ -1,0 +1,83 @@
+"""``automa collect TASK``: record scripted-expert demos of a robot task into an HDF5 dataset."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from automa_dsl.cli import CommandError
+
+TASK_NAMES = ("lift", "stack", "stack_dist", "sort", "sort_dist")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``collect`` sub-command."""
+    parser = subparsers.add_parser(
+        "collect",
+        help="record expert demos of a robot task (resumable; re-run to top up)",
+        description="Run the scripted expert until the dataset holds --demos successful demos. "
+        "Interrupted runs lose no finished demo; re-run the same command to continue.",
+    )
+    parser.add_argument("task", help=f"one of: {', '.join(TASK_NAMES)}")
+    parser.add_argument("--demos", type=int, required=True, help="demos the file should hold")
+    parser.add_argument("--out", type=Path, help="dataset path (default data/TASK.hdf5)")
+    parser.add_argument("--robot", default="Panda", help="robosuite arm (default Panda)")
+    parser.add_argument("--image", type=int, default=128, help="camera image side in pixels")
+    parser.add_argument("--camera", default="agentview", help="robosuite camera name")
+    parser.add_argument("--seed", type=int, default=0, help="base seed of the episode stream")
+    parser.add_argument("--workers", type=int, default=1, help="simulator processes")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--json", action="store_true", help="print the run report as JSON")
+    parser.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Collect demos as asked; one-line errors for bad input."""
+    if args.task not in TASK_NAMES:
+        raise CommandError(f"unknown task {args.task!r}; run `automa tasks` to list them")
+    if args.demos < 1 or args.workers < 1:
+        raise CommandError("--demos and --workers must be at least 1")
+    if args.image < 16:
+        raise CommandError("--image must be at least 16 (pixels per side)")
+    from automa_robot.collect import CollectConfig, collect, describe, report_json
+    from automa_robot.dataset import DatasetError
+
+    config = CollectConfig(
+        task=args.task,
+        out=args.out or Path("data") / f"{args.task}.hdf5",
+        demos=args.demos,
+        robot=args.robot,
+        image_size=args.image,
+        seed=args.seed,
+        workers=args.workers,
+        camera=args.camera,
+    )
+    bar = None
+    if not args.no_progress and not args.json:
+        from tqdm import tqdm
+
+        bar = tqdm(total=config.demos, unit="demo", desc=args.task, dynamic_ncols=True)
+
+    def progress(report, attempt) -> None:  # type: ignore[no-untyped-def]
+        if bar is None:
+            return
+        bar.n = report.demos
+        rate = report.successes / report.attempts
+        bar.set_postfix_str(
+            f"success {rate:.0%}, {report.steps / max(report.seconds, 1e-9):.0f} steps/s",
+            refresh=False,
+        )
+        bar.refresh()
+
+    try:
+        report = collect(config, on_attempt=progress)
+    except DatasetError as error:
+        raise CommandError(str(error)) from None
+    except ValueError as error:  # robosuite rejects an unknown robot or camera
+        raise CommandError(f"{error}; check --robot / --camera") from None
+    finally:
+        if bar is not None:
+            bar.close()
+    print(report_json(report) if args.json else describe(report), file=sys.stdout)
+    return 0

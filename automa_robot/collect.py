@@ -1,0 +1,353 @@
+"""Collect expert demos into a dataset: resumable, crash-safe, optionally in worker processes.
+
+Each successful demo is first written as its own complete file in ``<out>.parts/``
+(temp file + rename), then merged into ``<out>`` by building the new file beside it and
+renaming it over the old one. A kill at any moment leaves ``<out>`` whole and every
+finished demo on disk; the next run merges what is there and collects the rest.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import multiprocessing
+import os
+import signal
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from automa_robot.dataset import (
+    DatasetError,
+    DatasetMeta,
+    merge_parts,
+    open_dataset,
+    read_meta,
+    stored_episodes,
+    write_demo_file,
+)
+from automa_robot.sim import configure_runtime
+from automa_robot.tasks import DEFAULT_CAMERA, build_env_kwargs, env_class_name
+
+MERGE_EVERY = 25  # demos between merges; each merge copies the dataset once
+MERGE_INTERVAL = 120.0  # seconds between merges, whichever comes first
+FAILED_LOG = "failed.txt"
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    """What to collect and where."""
+
+    task: str
+    out: Path
+    demos: int
+    robot: str = "Panda"
+    image_size: int = 128
+    seed: int = 0
+    workers: int = 1
+    camera: str = DEFAULT_CAMERA
+
+
+@dataclass
+class Attempt:
+    """The outcome of one expert episode."""
+
+    episode: int
+    success: bool
+    steps: int
+    seconds: float
+
+
+@dataclass
+class CollectReport:
+    """What a collect run did."""
+
+    out: str
+    demos: int
+    already: int
+    attempts: int = 0
+    successes: int = 0
+    steps: int = 0
+    seconds: float = 0.0
+    steps_per_demo: list[int] = field(default_factory=list)
+
+    def as_json(self) -> dict[str, Any]:
+        """The report as JSON-able data, with rates."""
+        data = asdict(self)
+        data.pop("steps_per_demo")
+        data["success_rate"] = self.successes / self.attempts if self.attempts else None
+        data["mean_steps"] = float(np.mean(self.steps_per_demo)) if self.steps_per_demo else None
+        data["env_steps_per_s"] = self.steps / self.seconds if self.seconds else None
+        return data
+
+
+def parts_dir(out: Path) -> Path:
+    """Where finished-but-unmerged demos of ``out`` wait."""
+    return out.with_name(out.name + ".parts")
+
+
+def episode_seed(base_seed: int, episode: int) -> int:
+    """A well-mixed seed for episode ``episode`` of a run seeded ``base_seed``."""
+    return int(np.random.SeedSequence([base_seed, episode]).generate_state(1)[0])
+
+
+def dataset_meta(config: CollectConfig) -> DatasetMeta:
+    """The dataset-wide settings (robomimic ``env_args``) for ``config``."""
+    configure_runtime()
+    import robosuite
+
+    kwargs = build_env_kwargs(config.task, config.robot, config.image_size, config.camera)
+    env_args = {
+        "env_name": env_class_name(config.task),
+        "env_version": robosuite.__version__,
+        "type": 1,  # robomimic's EnvType.ROBOSUITE_TYPE
+        "env_kwargs": kwargs,
+        "automa_task": config.task,
+    }
+    return DatasetMeta(config.task, config.robot, config.camera, config.image_size, env_args)
+
+
+# -- worker side ---------------------------------------------------------------------------
+_worker: dict[str, Any] = {}
+
+
+def _init_worker(config: CollectConfig, meta: DatasetMeta, parent: int | None) -> None:
+    from automa_robot.tasks import TaskEnv
+
+    if parent is not None:
+        # The parent handles Ctrl-C and shuts workers down itself.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _worker.clear()
+    _worker.update(
+        config=config,
+        meta=meta,
+        parent=parent,
+        env=TaskEnv(config.task, config.robot, config.image_size, config.camera),
+    )
+
+
+def _run_attempt(episode: int) -> Attempt:
+    from automa_robot.episode import run_episode
+
+    if _worker["parent"] is not None and os.getppid() != _worker["parent"]:
+        os._exit(1)  # orphaned by a killed parent: stop rather than keep simulating
+    config: CollectConfig = _worker["config"]
+    started = time.perf_counter()
+    demo = run_episode(_worker["env"], episode_seed(config.seed, episode))
+    demo.episode.extra["episode"] = episode
+    if demo.success:
+        path = parts_dir(config.out) / f"episode_{episode:08d}.h5"
+        write_demo_file(path, demo, _worker["meta"])
+    return Attempt(episode, demo.success, demo.num_samples, time.perf_counter() - started)
+
+
+# -- parent side ---------------------------------------------------------------------------
+@contextmanager
+def _exclusive(out: Path) -> Iterator[None]:
+    lock_path = out.with_name(out.name + ".lock")
+    with open(lock_path, "w") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise DatasetError(
+                f"{out}: another collect is writing this file; wait for it or use another --out"
+            ) from None
+        try:
+            yield
+        finally:
+            lock_path.unlink(missing_ok=True)
+
+
+def _check_compatible(out: Path, meta: DatasetMeta) -> None:
+    if not out.exists():
+        return
+    with open_dataset(out) as handle:
+        have = read_meta(handle)
+    for name in ("task", "robot", "camera", "image_size"):
+        if getattr(have, name) != getattr(meta, name):
+            raise DatasetError(
+                f"{out} holds {name}={getattr(have, name)!r}, not {getattr(meta, name)!r}; "
+                "use another --out to start a new dataset"
+            )
+
+
+def _pending_parts(parts: Path, stored: set[int]) -> list[Path]:
+    """Finished part files not yet merged; stale temp files from a kill are removed."""
+    import h5py
+
+    if not parts.is_dir():
+        return []
+    pending = []
+    for path in sorted(parts.iterdir()):
+        if path.name.startswith("."):
+            path.unlink(missing_ok=True)
+        elif path.suffix == ".h5":
+            episode = int(path.stem.split("_")[-1])
+            if episode in stored:
+                path.unlink(missing_ok=True)
+                continue
+            try:
+                with h5py.File(path, "r") as handle:
+                    handle["data/demo_0"].attrs["episode"]
+            except (OSError, KeyError):
+                path.unlink(missing_ok=True)  # cannot happen after a rename, but never trust it
+                continue
+            pending.append(path)
+    return pending
+
+
+def _failed_episodes(parts: Path) -> set[int]:
+    log = parts / FAILED_LOG
+    if not log.exists():
+        return set()
+    # A kill can cut the last line short; anything unparsable is just retried.
+    return {int(line) for line in log.read_text().split() if line.isdigit()}
+
+
+def _merge(config: CollectConfig, meta: DatasetMeta, parts: Path) -> int:
+    stored = stored_episodes(config.out)
+    pending = _pending_parts(parts, stored)
+    if not pending and config.out.exists():
+        return len(stored)
+    count = merge_parts(config.out, pending, meta, config.demos)
+    for path in pending:
+        path.unlink(missing_ok=True)
+    return count
+
+
+ProgressHook = Callable[[CollectReport, Attempt], None]
+
+
+def collect(config: CollectConfig, on_attempt: ProgressHook | None = None) -> CollectReport:
+    """Collect until ``config.out`` holds ``config.demos`` successful demos."""
+    config = CollectConfig(**{**asdict(config), "out": Path(config.out)})
+    config.out.parent.mkdir(parents=True, exist_ok=True)
+    meta = dataset_meta(config)
+    with _exclusive(config.out):
+        _check_compatible(config.out, meta)
+        parts = parts_dir(config.out)
+        parts.mkdir(exist_ok=True)
+        have = _merge(config, meta, parts)
+        report = CollectReport(out=str(config.out), demos=have, already=have)
+        if have < config.demos:
+            seen = stored_episodes(config.out) | _failed_episodes(parts)
+            first = max(seen, default=-1) + 1
+            _run_attempts(config, meta, parts, report, first, on_attempt)
+            report.demos = _merge(config, meta, parts)
+        _cleanup(parts)
+    return report
+
+
+def _cleanup(parts: Path) -> None:
+    (parts / FAILED_LOG).unlink(missing_ok=True)
+    try:
+        parts.rmdir()
+    except OSError:
+        pass
+
+
+def _run_attempts(
+    config: CollectConfig,
+    meta: DatasetMeta,
+    parts: Path,
+    report: CollectReport,
+    first_episode: int,
+    on_attempt: ProgressHook | None,
+) -> None:
+    started = time.perf_counter()
+    last_merge = started
+    have = report.demos
+    unmerged = 0
+
+    def record(attempt: Attempt) -> None:
+        nonlocal have, unmerged, last_merge
+        report.attempts += 1
+        report.steps += attempt.steps
+        report.seconds = time.perf_counter() - started
+        if attempt.success:
+            report.successes += 1
+            report.steps_per_demo.append(attempt.steps)
+            have += 1
+            unmerged += 1
+        else:
+            with open(parts / FAILED_LOG, "a") as log:
+                log.write(f"{attempt.episode}\n")
+        report.demos = min(have, config.demos)
+        if on_attempt is not None:
+            on_attempt(report, attempt)
+        overdue = unmerged and time.perf_counter() - last_merge > MERGE_INTERVAL
+        if unmerged >= MERGE_EVERY or overdue:
+            _merge(config, meta, parts)
+            unmerged, last_merge = 0, time.perf_counter()
+
+    episodes = iter(range(first_episode, 2**31))
+    if config.workers <= 1:
+        _init_worker(config, meta, parent=None)
+        try:
+            while have < config.demos:
+                record(_run_attempt(next(episodes)))
+        finally:
+            _worker["env"].close()
+        return
+    with _terminate_on_sigterm():
+        context = multiprocessing.get_context("spawn")
+        pool = ProcessPoolExecutor(
+            config.workers, mp_context=context, initializer=_init_worker,
+            initargs=(config, meta, os.getpid()),
+        )
+        running: set[Future] = set()
+        try:
+            while have < config.demos:
+                # Keep each worker one episode ahead, never more: overshoot is wasted work.
+                while len(running) < min(config.workers * 2, config.workers + config.demos - have):
+                    running.add(pool.submit(_run_attempt, next(episodes)))
+                done, running = wait(running, return_when=FIRST_COMPLETED)
+                for future in done:
+                    record(future.result())
+        finally:
+            processes = list((getattr(pool, "_processes", None) or {}).values())
+            for future in running:
+                future.cancel()
+            pool.shutdown(wait=False, cancel_futures=True)
+            # A worker mid-episode would otherwise finish it; its part file is disposable.
+            for process in processes:
+                process.terminate()
+                process.join(timeout=5)
+
+
+@contextmanager
+def _terminate_on_sigterm() -> Iterator[None]:
+    """Turn SIGTERM into KeyboardInterrupt so worker processes are shut down, not orphaned."""
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def describe(report: CollectReport) -> str:
+    """One-line human summary of a collect run."""
+    data = report.as_json()
+    rate = data["success_rate"]
+    return (
+        f"{report.out}: {report.demos} demos ({report.demos - report.already} new); "
+        f"{report.successes}/{report.attempts} episodes succeeded"
+        + (f" ({rate:.0%})" if rate is not None else "")
+        + (f", {data['mean_steps']:.0f} steps/demo" if data["mean_steps"] else "")
+        + (f", {data['env_steps_per_s']:.1f} env steps/s" if data["env_steps_per_s"] else "")
+    )
+
+
+def report_json(report: CollectReport) -> str:
+    """The report as a JSON string."""
+    return json.dumps(report.as_json(), indent=2)

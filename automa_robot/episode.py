@@ -1,0 +1,114 @@
+"""Run the scripted expert for one episode and record observations, actions and labels."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from automa_robot.experts import make_expert
+from automa_robot.projection import CameraProjector
+from automa_robot.tasks import Episode, TaskEnv
+
+# Low-dimensional observations kept per step, under robomimic's names.
+LOW_DIM_KEYS = (
+    "robot0_eef_pos",
+    "robot0_eef_quat",
+    "robot0_gripper_qpos",
+    "robot0_joint_pos",
+    "robot0_joint_vel",
+    "object-state",
+)
+# robomimic calls the object-state observation "object".
+OBS_RENAME = {"object-state": "object"}
+
+
+@dataclass
+class Demo:
+    """One recorded episode: per-step arrays by HDF5 path relative to its demo group."""
+
+    episode: Episode
+    success: bool
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def num_samples(self) -> int:
+        """Number of steps (actions) in the demo."""
+        return int(self.arrays["actions"].shape[0])
+
+
+class _Recorder:
+    """Accumulates one step at a time, then stacks into arrays."""
+
+    def __init__(self, task_env: TaskEnv) -> None:
+        self.task_env = task_env
+        env = task_env.env
+        robot = env.robots[0]
+        arm = robot.arms[0]
+        self.site_id = robot.eef_site_id[arm]
+        self.gripper_body = env.sim.model.body_name2id(robot.gripper[arm].root_body)
+        self.image_key = f"{task_env.camera}_image"
+        self.projector = None
+        if task_env.image_size > 0:
+            self.projector = CameraProjector(
+                env, task_env.camera, task_env.image_size, task_env.image_size
+            )
+        self.bodies = task_env.object_root_bodies()
+        self.rows: dict[str, list[np.ndarray]] = {}
+
+    def _add(self, key: str, value: Any) -> None:
+        self.rows.setdefault(key, []).append(np.asarray(value))
+
+    def observe(self, obs: dict[str, Any]) -> None:
+        """Record the observation, simulator state and labels for the current step."""
+        sim = self.task_env.env.sim
+        for key in LOW_DIM_KEYS:
+            if key in obs:
+                self._add(f"obs/{OBS_RENAME.get(key, key)}", obs[key].astype(np.float32))
+        if self.image_key in obs:
+            self._add(f"obs/{self.image_key}", obs[self.image_key].astype(np.uint8))
+        self._add("states", sim.get_state().flatten())
+        eef_pos = np.array(sim.data.site_xpos[self.site_id])
+        eef_rot = np.array(sim.data.site_xmat[self.site_id]).reshape(3, 3)
+        self._add("labels/eef_pos", eef_pos.astype(np.float32))
+        self._add("labels/eef_quat", Rotation.from_matrix(eef_rot).as_quat().astype(np.float32))
+        points = self.task_env.object_points()
+        self._add("labels/object_pos", points.astype(np.float32))
+        if self.projector is not None:
+            self._add("labels/object_uv", self.projector.project(points))
+            self._add("labels/object_visible", self.projector.visible(points, self.bodies))
+            self._add("labels/eef_uv", self.projector.project(eef_pos))
+            self._add(
+                "labels/eef_visible", self.projector.visible(eef_pos[None], [self.gripper_body])[0]
+            )
+
+    def act(self, action: np.ndarray, reward: float) -> None:
+        """Record the action taken from the last observation and the reward it earned."""
+        self._add("actions", action.astype(np.float32))
+        self._add("rewards", np.float32(reward))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Stack the per-step rows; ``dones`` marks the last step."""
+        steps = len(self.rows["actions"])
+        out = {key: np.stack(values[:steps]) for key, values in self.rows.items()}
+        dones = np.zeros(steps, dtype=np.uint8)
+        dones[-1] = 1
+        out["dones"] = dones
+        return out
+
+
+def run_episode(task_env: TaskEnv, seed: int) -> Demo:
+    """Reset to ``seed``, run the expert to its end or the step limit, and record everything."""
+    episode = task_env.reset(seed)
+    recorder = _Recorder(task_env)
+    expert = make_expert(task_env)
+    obs = task_env.last_obs
+    for step, action in enumerate(expert.actions()):
+        if step >= task_env.spec.max_steps:
+            break
+        recorder.observe(obs)
+        obs, reward = task_env.step(action)
+        recorder.act(action, reward)
+    return Demo(episode=episode, success=task_env.success(), arrays=recorder.arrays())
