@@ -88,8 +88,7 @@ class ChatServer:
     @property
     def url(self) -> str:
         """The base URL clients are given, as for llama.cpp or vLLM."""
-        host, port = self.httpd.server_address[:2]
-        return f"http://{host}:{port}/v1"
+        return f"http://127.0.0.1:{self.httpd.server_port}/v1"
 
     def __enter__(self) -> ChatServer:
         self.thread.start()

@@ -8,8 +8,8 @@ import pytest
 
 from automa_dsl import analyse_text, load
 from automa_dsl.design import AnswerProblem, AnswerTooLarge, extract
-from automa_dsl.design.loop import judge
 from automa_dsl.design.backends import Answer
+from automa_dsl.design.loop import judge
 from automa_dsl.jsonio import to_json
 
 from .conftest import LIBRARY
@@ -41,9 +41,9 @@ def test_prose_around_an_unfenced_hierarchy_keeps_its_comments() -> None:
 
 
 def test_a_brace_inside_a_string_or_comment_does_not_end_the_block() -> None:
-    tricky = LIFT.replace(
-        '"Finds the red cube', '"Finds } the red cube'
-    ).replace("# 8 x 8 = 64 patch tokens", "# a } in a comment")
+    tricky = LIFT.replace('"Finds the red cube', '"Finds } the red cube').replace(
+        "# 8 x 8 = 64 patch tokens", "# a } in a comment"
+    )
     found = extract(f"Answer:\n{tricky}\nDone.", CAP)
     assert analyse_text(found.text).ok
 

@@ -47,8 +47,13 @@ def test_loop_repairs_unknown_source_cycle_and_wrong_label_kind(
     out = tmp_path / "lift.hier"
     with ChatServer([Reply(first), Reply(second)]) as server:
         status, _, err = run_cli(
-            "design", "lift the red block", "--example", STACK, *openai_flags(server),
-            "-o", str(out),
+            "design",
+            "lift the red block",
+            "--example",
+            STACK,
+            *openai_flags(server),
+            "-o",
+            str(out),
         )
     assert status == 0, err
     assert "round 1: 3 errors (E102, E201, E301)" in err
@@ -82,8 +87,15 @@ def test_loop_stops_after_n_rounds_with_the_last_diagnostics(run_cli, tmp_path) 
     answers = recorded_answers("never_valid.json")
     with ChatServer([Reply(a) for a in answers]) as server:
         status, stdout, err = run_cli(
-            "design", "stack the red block on the green block", "--example", STACK,
-            *openai_flags(server), "--rounds", "3", "-o", str(out),
+            "design",
+            "stack the red block on the green block",
+            "--example",
+            STACK,
+            *openai_flags(server),
+            "--rounds",
+            "3",
+            "-o",
+            str(out),
         )
     assert status == 1
     assert stdout == ""
@@ -101,8 +113,14 @@ def test_rounds_bound_the_requests(run_cli) -> None:
     answers = recorded_answers("never_valid.json")
     with ChatServer([Reply(a) for a in answers]) as server:
         status, _, err = run_cli(
-            "design", "stack the red block on the green block", "--example", STACK,
-            *openai_flags(server), "--rounds", "2", "--json",
+            "design",
+            "stack the red block on the green block",
+            "--example",
+            STACK,
+            *openai_flags(server),
+            "--rounds",
+            "2",
+            "--json",
         )
     assert status == 1
     assert len(server.requests) == 2
@@ -173,8 +191,15 @@ def test_oversize_answer_fails_the_design_without_writing(run_cli, tmp_path) -> 
     out = tmp_path / "lift.hier"
     with ChatServer([Reply("#" * 5000), Reply(LIFT)]) as server:
         status, _, err = run_cli(
-            "design", "lift the red block", "--example", STACK, *openai_flags(server),
-            "--max-answer-bytes", "1000", "-o", str(out),
+            "design",
+            "lift the red block",
+            "--example",
+            STACK,
+            *openai_flags(server),
+            "--max-answer-bytes",
+            "1000",
+            "-o",
+            str(out),
         )
     assert status == 1
     assert "over the 1,000-byte cap" in err and "--max-answer-bytes" in err
@@ -203,8 +228,14 @@ def test_structured_output_sends_the_schema_and_takes_json(run_cli, tmp_path) ->
     out = tmp_path / "sort.hier"
     with ChatServer([Reply(to_json(sort))]) as server:
         status, _, err = run_cli(
-            "design", "put the milk in its bin", "--example", STACK, *openai_flags(server),
-            "--structured", "-o", str(out),
+            "design",
+            "put the milk in its bin",
+            "--example",
+            STACK,
+            *openai_flags(server),
+            "--structured",
+            "-o",
+            str(out),
         )
     assert status == 0, err
     sent = server.requests[0]
@@ -244,12 +275,16 @@ def test_settings_come_from_the_environment(monkeypatch) -> None:
     monkeypatch.setenv("AUTOMA_LLM_KEY", "sk-env")
     backend = from_environment(None, None, None)
     assert (backend.endpoint, backend.model, backend.key) == (
-        "http://127.0.0.1:9/v1/chat/completions", "qwen", "sk-env",
+        "http://127.0.0.1:9/v1/chat/completions",
+        "qwen",
+        "sk-env",
     )
     assert from_environment("http://other:1", "m2", None).model == "m2"
 
 
 def test_missing_server_settings_are_a_one_line_cli_error(run_cli) -> None:
-    status, _, err = run_cli("design", "lift the red block", "--example", STACK, "--backend", "openai")
+    status, _, err = run_cli(
+        "design", "lift the red block", "--example", STACK, "--backend", "openai"
+    )
     assert status == 2
     assert err.count("\n") == 1 and "AUTOMA_LLM_URL" in err

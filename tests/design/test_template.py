@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import importlib.util
+import json
+
 import pytest
 
 from automa_dsl import Hierarchy, load
@@ -56,16 +59,27 @@ def test_template_cli_writes_a_file_that_checks_and_is_formatted(
     assert run_cli("fmt", "--check", str(out))[0] == 0
 
 
-def test_template_diff_shows_same_meaning(run_cli, tmp_path) -> None:
-    from automa_dsl.cli import build_parser
-
-    commands = build_parser()._subparsers._group_actions[0].choices  # type: ignore[union-attr]
-    if "diff" not in commands:
-        pytest.skip("`automa diff` is not part of this build yet")
-    out = tmp_path / "sort.hier"
-    assert run_cli("design", "put the milk in its bin", "--example", STACK, "-o", str(out))[0] == 0
-    status, out_text, err = run_cli("diff", str(LIBRARY / "sort.hier"), str(out))
-    assert status == 0, out_text + err
+@pytest.mark.parametrize(("instruction", "task"), PAPER_TASKS)
+def test_automa_diff_finds_only_what_an_instruction_cannot_tell(
+    run_cli, tmp_path, instruction: str, task: str
+) -> None:
+    if importlib.util.find_spec("automa_dsl.commands.diff") is None:
+        pytest.skip("`automa diff` is not part of this build")
+    library = LIBRARY / f"{task}.hier"
+    out = tmp_path / f"{task}.hier"
+    assert run_cli("design", instruction, "--example", STACK, "-o", str(out))[0] == 0
+    status, report, err = run_cli("diff", str(library), str(out), "--json")
+    assert status in (0, 1), err
+    docs = {m.name: m.doc for m in load(library).modules if m.doc}
+    for change in json.loads(report):
+        history = change["what"] == "reuse" or (
+            change["what"] == "meta" and change["name"] in ("version", "parent")
+        )
+        doc = change["what"] == "module" and change["old"] == docs.get(change["name"])
+        assert history or (doc and change["new"] is None), change
+    # Without history or doc strings to drop, the meaning is the same: exit 0.
+    if not docs and load(library).parent is None and load(library).version == 1:
+        assert status == 0
 
 
 def test_h1_ablation_is_stack_with_distractors_under_another_name() -> None:
