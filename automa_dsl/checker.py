@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 from collections import Counter
 from dataclasses import dataclass
@@ -13,11 +14,14 @@ from automa_dsl.diagnostics import Diagnostic, HierError, Span, did_you_mean, so
 from automa_dsl.model import (
     KEYWORDS,
     ActionType,
+    AskLabel,
     CategoryType,
+    FieldLabel,
     Hierarchy,
     ImageType,
     LatentType,
     Point2dType,
+    SlotLabel,
     TextType,
     VectorType,
 )
@@ -64,6 +68,7 @@ class _Checker:
         self.map = source_map or SourceMap()
         self.found: list[Diagnostic] = []
         self.kinds: dict[str, str] = {}  # name -> "input:<type>" / "module:<type>"
+        self.duplicates: set[tuple[str, int]] = set()  # ("module", index) defined a second time
 
     def report(
         self,
@@ -117,6 +122,7 @@ class _Checker:
                     key,
                     hint=f"the first definition is{where}; rename one of them",
                 )
+                self.duplicates.add((kind, index))
             else:
                 first_seen[item.name] = key
                 self.kinds[item.name] = f"{kind}:{item.type.kind}"
@@ -161,7 +167,9 @@ class _Checker:
                         "E205", f"class `{name}` is listed twice", key, "list each class once"
                     )
                 for name in module_type.classes:
-                    if not _IDENTIFIER.match(name):
+                    if name in KEYWORDS:
+                        self.check_name(name, key, "a class")
+                    elif not _IDENTIFIER.match(name):
                         self.report("E205", f"class `{name}` is not a name", key)
             elif isinstance(module_type, VectorType) and module_type.size == 0:
                 self.report(
@@ -182,11 +190,9 @@ class _Checker:
         if image.height % image.patch == 0 and image.width % image.patch == 0:
             return
         # Suggest the divisor of both sides nearest to what was written.
-        fits = [
-            size
-            for size in range(1, min(image.height, image.width) + 1)
-            if image.height % size == 0 and image.width % size == 0
-        ]
+        common = math.gcd(image.height, image.width)
+        small = [size for size in range(1, math.isqrt(common) + 1) if common % size == 0]
+        fits = small + [common // size for size in small]
         closest = min(fits, key=lambda size: (abs(size - image.patch), size))
         self.report(
             "E205",
@@ -294,7 +300,11 @@ class _Checker:
                 hint=hint,
             )
             return
-        if label.kind == "slot" and label.slot not in slots:
+        if isinstance(label, SlotLabel) and (
+            label.slot in KEYWORDS or not _IDENTIFIER.match(label.slot)
+        ):
+            self.check_name(label.slot, (*key, "argument"), "a slot name")
+        elif label.kind == "slot" and label.slot not in slots:
             hint = did_you_mean(label.slot, slots) or (
                 "the instruction names " + ", ".join(f"`{{{s}}}`" for s in slots)
                 if slots
@@ -333,7 +343,11 @@ class _Checker:
             graph.add_node(item.name, kind="input")
         for module in self.h.modules:
             graph.add_node(module.name, kind="module")
-        for module in self.h.modules:
+        for index, module in enumerate(self.h.modules):
+            # A second definition of a name is already E101; its edges would only add
+            # cycles and layers that belong to neither definition.
+            if ("module", index) in self.duplicates:
+                continue
             for source in module.sources:
                 if source.name in self.kinds:
                     graph.add_edge(source.name, module.name)
@@ -342,16 +356,22 @@ class _Checker:
     def cycles(self, graph: nx.DiGraph) -> bool:
         index_of = {m.name: i for i, m in enumerate(self.h.modules)}
         found = False
-        for component in nx.strongly_connected_components(graph):
-            members = sorted(component, key=lambda n: index_of.get(n, -1))
-            if len(members) == 1 and not graph.has_edge(members[0], members[0]):
-                continue
+        components = [
+            component
+            for component in nx.strongly_connected_components(graph)
+            if len(component) > 1 or graph.has_edge(*(2 * tuple(component)))
+        ]
+        for component in components:
             found = True
-            first = members[0]
-            cycle = nx.find_cycle(graph.subgraph(component), source=first)
-            path = [edge[0] for edge in cycle] + [cycle[0][0]]
-            # The cycle reads in data-flow order; put the caret on the source that closes it.
-            closing_source = cycle[-1][0]
+            start = min(component, key=lambda name: index_of.get(name, -1))
+            edges = nx.find_cycle(graph.subgraph(component), source=start)
+            on_cycle = [edge[0] for edge in edges]
+            # Read the cycle from its first module in the file; the caret goes on the
+            # source of that module that closes the cycle.
+            first = min(on_cycle, key=lambda name: index_of[name])
+            turn = on_cycle.index(first)
+            path = on_cycle[turn:] + on_cycle[:turn] + [first]
+            closing_source = path[-2]
             module = self.h.modules[index_of[first]]
             position = module.source_names.index(closing_source)
             self.report(
@@ -385,10 +405,10 @@ class _Checker:
                 if actions
                 else f"make `{output}` an `action(N)` module"
             )
+            what = "an input" if kind.startswith("input") else f"a {kind.split(':')[1]} module"
             self.report(
                 "E302",
-                f"the output `{output}` is {'an input' if kind.startswith('input') else 'a ' + kind.split(':')[1] + ' module'}, "
-                "not an `action` module",
+                f"the output `{output}` is {what}, not an `action` module",
                 ("output", "name"),
                 hint=hint,
             )
@@ -410,29 +430,29 @@ class _Checker:
                 ("reuse", "name"),
                 hint=hint,
             )
-        targets: dict[str, list[str]] = {}
+        starts_from: dict[str, str] = {}  # child name -> the parent name it starts from
         for position, rule in enumerate(reuse.rules):
             if rule.old == "*":
                 continue
-            if rule.old in KEYWORDS:
-                self.check_name(rule.old, ("rule", position, "old"), "a reuse name")
+            old_key = ("rule", position, "old")
+            if rule.old in KEYWORDS or not _IDENTIFIER.match(rule.old):
+                self.check_name(rule.old, old_key, "a reuse name")
                 continue
-            target_key = ("rule", position, "new" if rule.new is not None else "old")
-            if rule.target in KEYWORDS:
+            target_key = ("rule", position, "new") if rule.new is not None else old_key
+            if rule.target in KEYWORDS or not _IDENTIFIER.match(rule.target):
                 self.check_name(rule.target, target_key, "a reuse name")
                 continue
             if rule.target not in self.kinds:
                 self.undefined(rule.target, target_key, "reuse name", list(self.kinds))
                 continue
-            olds = targets.setdefault(rule.target, [])
-            if rule.new is not None and olds and rule.old not in olds:
+            earlier = starts_from.setdefault(rule.target, rule.old)
+            if earlier != rule.old:
                 self.report(
                     "E402",
-                    f"reuse maps both `{olds[0]}` and `{rule.old}` to `{rule.target}`",
-                    ("rule", position, "new"),
+                    f"reuse maps both `{earlier}` and `{rule.old}` to `{rule.target}`",
+                    target_key,
                     hint="one child module can start from one parent module; drop a rule",
                 )
-            olds.append(rule.old)
 
     def warnings(self, graph: nx.DiGraph) -> None:
         for index, item in enumerate(self.h.inputs):
@@ -457,8 +477,39 @@ class _Checker:
                     severity="warning",
                 )
 
+    def strings(self) -> None:
+        # Strings are one line; a line break (from JSON, or from code) could not be written back.
+        h = self.h
+        found: list[tuple[str, tuple[object, ...], str]] = [
+            (h.instruction, ("instruction",), "the instruction")
+        ]
+        for index, item in enumerate(h.inputs):
+            if item.doc is not None:
+                found.append(
+                    (item.doc, ("input", index, "doc"), f"the doc string of `{item.name}`")
+                )
+        for index, module in enumerate(h.modules):
+            if module.doc is not None:
+                found.append(
+                    (module.doc, ("module", index, "doc"), f"the doc string of `{module.name}`")
+                )
+            label_key = ("module", index, "label", "argument")
+            if isinstance(module.label, AskLabel):
+                found.append((module.label.question, label_key, f"the question of `{module.name}`"))
+            elif isinstance(module.label, FieldLabel):
+                found.append((module.label.key, label_key, f"the field key of `{module.name}`"))
+        for text, key, what in found:
+            if "\n" in text or "\r" in text:
+                self.report(
+                    "E001",
+                    f"{what} has a line break",
+                    key,
+                    hint="strings are one line; write the line breaks as spaces",
+                )
+
     def run(self) -> tuple[list[Diagnostic], nx.DiGraph]:
         self.names()
+        self.strings()
         self.types()
         self.sources_and_labels()
         graph = self.graph()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import difflib
 import json
+import unicodedata
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -103,9 +104,10 @@ def render(diagnostic: Diagnostic, source: str | None, color: bool = False) -> s
         f"{paint(where, '1')}: {paint(f'{diagnostic.severity}[{diagnostic.code}]', head_color)}: "
         f"{diagnostic.message}"
     ]
-    source_lines = source.splitlines() if source is not None else []
+    # Lines end at "\n" only, as the parser counts them (not at form feeds or U+2028).
+    source_lines = source.split("\n") if source is not None else []
     if diagnostic.span and 0 < diagnostic.line <= len(source_lines):
-        text = source_lines[diagnostic.line - 1]
+        text = _shown(source_lines[diagnostic.line - 1].rstrip("\r"))
         number = str(diagnostic.line)
         gutter = " " * len(number)
         start = min(diagnostic.column - 1, len(text))
@@ -113,14 +115,29 @@ def render(diagnostic: Diagnostic, source: str | None, color: bool = False) -> s
             width = max(diagnostic.span.end_column - diagnostic.column, 1)
         else:
             width = max(len(text) - start, 1)
-        # Tabs keep their width under the caret so it lines up in a terminal.
-        pad = "".join("\t" if ch == "\t" else " " for ch in text[:start])
+        width = max(min(width, len(text) - start), 1)
         lines.append(f"{gutter} |")
         lines.append(f"{number} | {text}")
-        lines.append(f"{gutter} | {pad}{paint('^' * width, head_color)}")
+        lines.append(f"{gutter} | {_padding(text[:start])}{paint('^' * width, head_color)}")
     if diagnostic.hint:
         lines.append(f"  = hint: {diagnostic.hint}")
     return "\n".join(lines)
+
+
+def _shown(text: str) -> str:
+    # Control characters could move a terminal's cursor; each becomes one visible mark.
+    if text.isprintable():
+        return text
+    return "".join(ch if ch.isprintable() or ch == "\t" else "\ufffd" for ch in text)
+
+
+def _padding(before: str) -> str:
+    # Tabs keep their width and wide (East Asian) characters take two cells, so that the
+    # caret lines up under the place in a terminal.
+    return "".join(
+        "\t" if ch == "\t" else "  " if unicodedata.east_asian_width(ch) in "WF" else " "
+        for ch in before
+    )
 
 
 def render_all(diagnostics: Iterable[Diagnostic], source: str | None, color: bool = False) -> str:

@@ -164,9 +164,26 @@ def _attach(
 ) -> _Attached:
     anchors = _anchors(hierarchy, source_map, end_line)
     by_start = sorted(anchors, key=lambda a: (a.start_line, a.end_line))
+    opening = anchors[0] if anchors and anchors[0].key == "open" else None
     footer: list[str] = []
+    last_header_line = 0
+    last_footer_line = end_line or 0
     for comment in sorted(comments, key=lambda c: (c.line, c.column)):
         text = comment.text.rstrip()
+        # Above and below the block a blank line between comments is kept, as one: it
+        # separates a file's history from its description.
+        if opening is not None and comment.line < opening.start_line:
+            if last_header_line and comment.line > last_header_line + 1:
+                opening.leading.append("")
+            opening.leading.append(text)
+            last_header_line = comment.line
+            continue
+        if end_line is not None and comment.line > end_line:
+            if comment.line > last_footer_line + 1:
+                footer.append("")
+            footer.append(text)
+            last_footer_line = comment.line
+            continue
         if not comment.own_line:
             ending = [a for a in by_start if a.end_line == comment.line]
             if ending:
@@ -183,6 +200,8 @@ def _attach(
             footer.append(text)
         else:
             following.leading.append(text)
+    if opening is not None and last_header_line and opening.start_line > last_header_line + 1:
+        opening.leading.append("")
     return _Attached({a.key: a for a in anchors}, footer)
 
 

@@ -43,7 +43,8 @@ class Analysis:
 def decode_source(data: bytes, file: str | None = None) -> tuple[str | None, list[Diagnostic]]:
     """Decode UTF-8 bytes; a bad byte becomes an E001 at its line and column."""
     try:
-        return data.decode("utf-8"), []
+        # A byte-order mark is invisible in editors; columns count from after it.
+        return data.decode("utf-8-sig"), []
     except UnicodeDecodeError as error:
         before = data[: error.start]
         line = before.count(b"\n") + 1

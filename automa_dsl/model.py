@@ -12,8 +12,11 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from automa_dsl.syntax import MAX_NUMBER
+
 KEYWORDS = frozenset(
-    "hierarchy version parent instruction input module output reuse from freeze finetune reinit".split()
+    "hierarchy version parent instruction input module output reuse from "
+    "freeze finetune reinit".split()
 )
 IDENTIFIER_PATTERN = r"^[A-Za-z_][A-Za-z0-9_]*$"
 
@@ -29,7 +32,7 @@ class TextType(_Model):
     """`text(tokens=N)`: the instruction as N tokens."""
 
     kind: Literal["text"] = "text"
-    tokens: int = Field(ge=0)
+    tokens: int = Field(ge=0, le=MAX_NUMBER)
 
     @property
     def token_count(self) -> int:
@@ -41,9 +44,9 @@ class ImageType(_Model):
     """`image(S, patch=P)` or `image(H, W, patch=P)`: an RGB image as patch tokens."""
 
     kind: Literal["image"] = "image"
-    height: int = Field(ge=0)
-    width: int = Field(ge=0)
-    patch: int = Field(ge=0)
+    height: int = Field(ge=0, le=MAX_NUMBER)
+    width: int = Field(ge=0, le=MAX_NUMBER)
+    patch: int = Field(ge=0, le=MAX_NUMBER)
 
     @property
     def grid(self) -> tuple[int, int]:
@@ -63,7 +66,7 @@ class VectorType(_Model):
     """`vector(N)`: N reals; one token as an input, an MSE head as a module."""
 
     kind: Literal["vector"] = "vector"
-    size: int = Field(ge=0)
+    size: int = Field(ge=0, le=MAX_NUMBER)
 
     @property
     def token_count(self) -> int:
@@ -94,8 +97,8 @@ class ActionType(_Model):
     """`action(N)` or `action(N, horizon=H)`: the robot action, or a chunk of H steps."""
 
     kind: Literal["action"] = "action"
-    size: int = Field(ge=0)
-    horizon: int = Field(default=1, ge=0)
+    size: int = Field(ge=0, le=MAX_NUMBER)
+    horizon: int = Field(default=1, ge=0, le=MAX_NUMBER)
 
 
 class LatentType(_Model):
@@ -213,7 +216,7 @@ class Hierarchy(_Model):
     """One task hierarchy `h`: inputs, modules, output and how it grows from a parent."""
 
     name: str
-    version: int = Field(default=1, ge=0)
+    version: int = Field(default=1, ge=0, le=MAX_NUMBER)
     parent: str | None = None
     instruction: str
     inputs: tuple[Input, ...] = ()

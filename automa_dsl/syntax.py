@@ -2,17 +2,21 @@
 
 from __future__ import annotations
 
+import bisect
 import re
-from collections.abc import Callable
+from collections.abc import Collection, Iterator
 from contextvars import ContextVar
 from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import resources
+from typing import Any, Protocol
 
-from lark import Lark, Token, Transformer, v_args
-from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
+from lark import Lark, Token, Transformer
+from lark.common import LexerConf
+from lark.exceptions import UnexpectedInput, UnexpectedToken
+from lark.lexer import Lexer, PatternStr
 
-from automa_dsl.diagnostics import Diagnostic, Span
+from automa_dsl.diagnostics import Diagnostic, Span, did_you_mean
 
 MAX_SOURCE_BYTES = 1 << 20
 MAX_SYNTAX_ERRORS = 10
@@ -49,9 +53,11 @@ TERMINAL_WORDS: dict[str, str] = {
     "$END": "the end of the file",
 }
 KEYWORD_TERMINALS = frozenset(
-    "HIERARCHY VERSION PARENT INSTRUCTION INPUT MODULE OUTPUT REUSE FROM FREEZE FINETUNE REINIT".split()
+    "HIERARCHY VERSION PARENT INSTRUCTION INPUT MODULE OUTPUT REUSE FROM "
+    "FREEZE FINETUNE REINIT".split()
 )
 ITEM_KEYWORDS = ("version", "parent", "instruction", "input", "module", "output", "reuse")
+_ITEM_TERMINALS = frozenset(keyword.upper() for keyword in ITEM_KEYWORDS)
 _ITEM_LINE = re.compile(r"^\s*(?:" + "|".join(ITEM_KEYWORDS) + r")\b")
 
 
@@ -161,40 +167,104 @@ class ParseResult:
 
 # --- parsing ---------------------------------------------------------------
 
-
-# The lexer hands each comment to whichever parse is running in this context.
-_COMMENT_SINK: ContextVar[Callable[[Token], None] | None] = ContextVar("comment_sink", default=None)
-
-
-def _collect_comment(token: Token) -> Token:
-    sink = _COMMENT_SINK.get()
-    if sink is not None:
-        sink(token)
-    return token
+# Integers are at most nine digits: far beyond any real size, and never slow to convert.
+MAX_NUMBER = 999_999_999
 
 
-@lru_cache(maxsize=1)
-def _parser() -> Lark:
-    grammar = resources.files("automa_dsl.grammars").joinpath("hier.lark").read_text("utf-8")
-    return Lark(
-        grammar,
-        parser="lalr",
-        lexer="contextual",
-        propagate_positions=True,
-        lexer_callbacks={"COMMENT": _collect_comment},
-    )
+class _Spanned(Protocol):
+    @property
+    def span(self) -> Span: ...
 
 
-def _span(item: Token | object) -> Span:
-    meta = getattr(item, "meta", item)
-    return Span(meta.line, meta.column, meta.end_line, meta.end_column)  # type: ignore[attr-defined]
+def _token_span(token: Token) -> Span:
+    # lark's lexer sets every position; the types allow None for tokens made by hand.
+    return Span(token.line or 1, token.column or 1, token.end_line or 1, token.end_column or 1)
+
+
+def _place(part: Token | _Spanned) -> Span:
+    return _token_span(part) if isinstance(part, Token) else part.span
+
+
+def _spanning(first: Token | _Spanned, last: Token | _Spanned) -> Span:
+    start, end = _place(first), _place(last)
+    return Span(start.line, start.column, end.end_line, end.end_column)
 
 
 def _word(token: Token) -> Word:
-    return Word(str(token), _span(token))
+    return Word(str(token), _token_span(token))
 
 
-def _unescape(token: Token, problems: list[Diagnostic]) -> str:
+@dataclass
+class _Collector:
+    """What one parse gathers besides the tree: comments, and problems inside tokens."""
+
+    text: str
+    comments: list[Comment] = field(default_factory=list)
+    comment_starts: list[int] = field(default_factory=list)
+    comment_ends: list[int] = field(default_factory=list)
+    problems: list[Diagnostic] = field(default_factory=list)
+
+    def add_comment(self, token: Token) -> None:
+        span = _token_span(token)
+        start, end = token.start_pos or 0, token.end_pos or 0
+        line_start = self.text.rfind("\n", 0, start) + 1
+        own_line = self.text[line_start:start].strip() == ""
+        self.comments.append(Comment(str(token), span.line, span.column, own_line))
+        self.comment_starts.append(start)
+        self.comment_ends.append(end)
+
+    def previous_token_end(self, position: int) -> tuple[int, int] | None:
+        """Line and column just after the last token before `position` (comments skipped)."""
+        text = self.text
+        index = position
+        while index > 0:
+            if text[index - 1] in " \t\f\r\n":
+                index -= 1
+                continue
+            nearest = bisect.bisect_left(self.comment_starts, index) - 1
+            if nearest >= 0 and self.comment_ends[nearest] >= index:
+                index = self.comment_starts[nearest]
+                continue
+            break
+        if index == 0:
+            return None
+        line_start = text.rfind("\n", 0, index) + 1
+        return text.count("\n", 0, index) + 1, index - line_start + 1
+
+
+# The lexer and the tree builder hand what they find to whichever parse runs in this context.
+_COLLECTOR: ContextVar[_Collector | None] = ContextVar("hier_collector", default=None)
+
+
+def _collect_comment(token: Token) -> Token:
+    collector = _COLLECTOR.get()
+    if collector is not None:
+        collector.add_comment(token)
+    return token
+
+
+def _problem(diagnostic: Diagnostic) -> None:
+    collector = _COLLECTOR.get()
+    if collector is not None:
+        collector.problems.append(diagnostic)
+
+
+def _number(token: Token) -> int:
+    digits = str(token)
+    if len(digits) > len(str(MAX_NUMBER)):
+        _problem(
+            Diagnostic(
+                "E001",
+                f"the number `{digits[:12]}...` is too large",
+                _token_span(token),
+                hint=f"numbers are at most {MAX_NUMBER:,}",
+            )
+        )
+        return MAX_NUMBER
+    return int(digits)
+
+
+def _string(token: Token) -> Word:
     """The value of a string literal; only `\\"` and `\\\\` are escapes."""
     body = str(token)[1:-1]
     out: list[str] = []
@@ -202,141 +272,231 @@ def _unescape(token: Token, problems: list[Diagnostic]) -> str:
     while index < len(body):
         char = body[index]
         if char == "\\":
-            nxt = body[index + 1]
-            if nxt not in '"\\':
-                column = token.column + 1 + index  # type: ignore[operator]
-                problems.append(
+            escaped = body[index + 1]
+            if escaped not in '"\\':
+                _problem(
                     Diagnostic(
                         "E001",
-                        f"unknown escape `\\{nxt}` in a string",
-                        Span.point(token.line, column, 2),  # type: ignore[arg-type]
+                        f"unknown escape `\\{printable(escaped)}` in a string",
+                        Span.point(token.line or 1, (token.column or 1) + 1 + index, 2),
                         hint='only `\\"` and `\\\\` are escapes; write the character itself',
                     )
                 )
-            out.append(nxt)
+            out.append(escaped)
             index += 2
             continue
         out.append(char)
         index += 1
-    return "".join(out)
+    return Word("".join(out), _token_span(token))
 
 
-@v_args(meta=True)
-class _ToTree(Transformer):
-    """Turns lark's parse tree into the typed syntax tree."""
+def printable(text: str) -> str:
+    """`text` with control and other unprintable characters escaped, safe for a terminal."""
+    if text.isprintable():
+        return text
+    return "".join(char if char.isprintable() else repr(char)[1:-1] for char in text)
 
-    def __init__(self, problems: list[Diagnostic]) -> None:
-        super().__init__()
-        self.problems = problems
 
-    def _string(self, token: Token) -> Word:
-        return Word(_unescape(token, self.problems), _span(token))
+@dataclass(frozen=True)
+class _Arguments:
+    """A parenthesised argument list and its closing `)`."""
 
-    def name(self, meta, children):  # noqa: ANN001, ANN201
+    values: tuple[Any, ...]
+    close: Token
+
+
+class _ToTree(Transformer[Token, Document]):
+    """Builds the typed syntax tree while lark parses (an inline LALR transformer)."""
+
+    def start(self, children: list[Any]) -> Document:
+        items = tuple(child for child in children if isinstance(child, ItemNode))
+        return Document(children[1], items, _spanning(children[0], children[-1]), children[-1].line)
+
+    def name(self, children: list[Any]) -> Word:
         return _word(children[0])
 
-    def start(self, meta, children):  # noqa: ANN001, ANN201
-        items = tuple(child for child in children[3:-1] if isinstance(child, ItemNode))
-        return Document(children[1], items, _span(meta), children[-1].line)
+    def version(self, children: list[Any]) -> ItemNode:
+        keyword, number = children
+        return ItemNode(_word(keyword), _spanning(keyword, number), number=_number(number))
 
-    def version(self, meta, children):  # noqa: ANN001, ANN201
-        return ItemNode(_word(children[0]), _span(meta), number=int(children[1]))
+    def parent(self, children: list[Any]) -> ItemNode:
+        keyword, name = children
+        return ItemNode(_word(keyword), _spanning(keyword, name), name=name)
 
-    def parent(self, meta, children):  # noqa: ANN001, ANN201
-        return ItemNode(_word(children[0]), _span(meta), name=children[1])
+    def output(self, children: list[Any]) -> ItemNode:
+        keyword, name = children
+        return ItemNode(_word(keyword), _spanning(keyword, name), name=name)
 
-    def instruction(self, meta, children):  # noqa: ANN001, ANN201
-        return ItemNode(_word(children[0]), _span(meta), text=self._string(children[1]))
+    def instruction(self, children: list[Any]) -> ItemNode:
+        keyword, text = children
+        return ItemNode(_word(keyword), _spanning(keyword, text), text=_string(text))
 
-    def output(self, meta, children):  # noqa: ANN001, ANN201
-        return ItemNode(_word(children[0]), _span(meta), name=children[1])
+    def doc(self, children: list[Any]) -> Word:
+        return _string(children[0])
 
-    def doc(self, meta, children):  # noqa: ANN001, ANN201
-        return self._string(children[0])
-
-    def input(self, meta, children):  # noqa: ANN001, ANN201
-        doc = children[4] if len(children) > 4 else None
+    def input(self, children: list[Any]) -> ItemNode:
+        keyword, name, _colon, input_type, *rest = children
+        doc = rest[0] if rest else None
         return ItemNode(
-            _word(children[0]), _span(meta), name=children[1], type=children[3], doc=doc
+            _word(keyword),
+            _spanning(keyword, children[-1]),
+            name=name,
+            type=input_type,
+            doc=doc,
         )
 
-    def module(self, meta, children):  # noqa: ANN001, ANN201
-        sources = next((c for c in children[4:] if isinstance(c, tuple)), None)
-        label = next((c for c in children[4:] if isinstance(c, LabelNode)), None)
-        doc = next((c for c in children[4:] if isinstance(c, Word)), None)
-        sources_span = None
-        if sources is not None and sources:
-            sources_span = Span(
-                sources[0].span.line,
-                sources[0].span.column,
-                sources[-1].span.end_line,
-                sources[-1].span.end_column,
-            )
+    def module(self, children: list[Any]) -> ItemNode:
+        keyword, name, _colon, module_type, *rest = children
+        last = children[-1][-1] if isinstance(children[-1], tuple) else children[-1]
+        sources = next((c for c in rest if isinstance(c, tuple)), None)
+        label = next((c for c in rest if isinstance(c, LabelNode)), None)
+        doc = next((c for c in rest if isinstance(c, Word)), None)
+        sources_span = _spanning(sources[0], sources[-1]) if sources else None
         return ItemNode(
-            _word(children[0]),
-            _span(meta),
-            name=children[1],
-            type=children[3],
+            _word(keyword),
+            _spanning(keyword, last),
+            name=name,
+            type=module_type,
             sources=sources,
             sources_span=sources_span,
             label=label,
             doc=doc,
         )
 
-    def reuse(self, meta, children):  # noqa: ANN001, ANN201
+    def reuse(self, children: list[Any]) -> ItemNode:
         rules = tuple(c for c in children if isinstance(c, ReuseRuleNode))
-        return ItemNode(_word(children[0]), _span(meta), name=children[2], rules=rules)
+        return ItemNode(
+            _word(children[0]), _spanning(children[0], children[-1]), name=children[2], rules=rules
+        )
 
-    def type(self, meta, children):  # noqa: ANN001, ANN201
-        args = children[1] if len(children) > 1 else None
-        return TypeNode(_word(children[0]), args, _span(meta))
+    def type(self, children: list[Any]) -> TypeNode:
+        name = children[0]
+        if len(children) == 1:
+            return TypeNode(_word(name), None, _token_span(name))
+        arguments: _Arguments = children[1]
+        return TypeNode(_word(name), arguments.values, _spanning(name, arguments.close))
 
-    def type_args(self, meta, children):  # noqa: ANN001, ANN201
-        return tuple(c for c in children if isinstance(c, TypeArg))
+    def type_args(self, children: list[Any]) -> _Arguments:
+        values = tuple(c for c in children if isinstance(c, TypeArg))
+        return _Arguments(values, children[-1])
 
-    def positional_int(self, meta, children):  # noqa: ANN001, ANN201
-        return TypeArg(int(children[0]), _span(children[0]))
+    def positional_int(self, children: list[Any]) -> TypeArg:
+        return TypeArg(_number(children[0]), _token_span(children[0]))
 
-    def positional_name(self, meta, children):  # noqa: ANN001, ANN201
-        return TypeArg(str(children[0]), _span(children[0]))
+    def positional_name(self, children: list[Any]) -> TypeArg:
+        return TypeArg(str(children[0]), _token_span(children[0]))
 
-    def keyword_arg(self, meta, children):  # noqa: ANN001, ANN201
-        return TypeArg(int(children[2]), _span(meta), key=_word(children[0]))
+    def keyword_arg(self, children: list[Any]) -> TypeArg:
+        key, _equals, value = children
+        return TypeArg(_number(value), _spanning(key, value), key=_word(key))
 
-    def sources(self, meta, children):  # noqa: ANN001, ANN201
+    def sources(self, children: list[Any]) -> tuple[SourceNode, ...]:
         return tuple(c for c in children if isinstance(c, SourceNode))
 
-    def source(self, meta, children):  # noqa: ANN001, ANN201
+    def source(self, children: list[Any]) -> SourceNode:
+        name = children[0]
         focus = children[1] if len(children) > 1 else None
-        return SourceNode(children[0], focus, _span(meta))
+        return SourceNode(name, focus, _spanning(name, focus or name))
 
-    def focus(self, meta, children):  # noqa: ANN001, ANN201
+    def focus(self, children: list[Any]) -> Word:
         return _word(children[1])
 
-    def label(self, meta, children):  # noqa: ANN001, ANN201
-        argument, is_string = children[2] if len(children) > 2 else (None, False)
-        return LabelNode(_word(children[1]), argument, is_string, _span(meta))
+    def label(self, children: list[Any]) -> LabelNode:
+        tilde, kind = children[0], children[1]
+        if len(children) == 2:
+            return LabelNode(_word(kind), None, False, _spanning(tilde, kind))
+        arguments: _Arguments = children[2]
+        argument, is_string = arguments.values
+        return LabelNode(_word(kind), argument, is_string, _spanning(tilde, arguments.close))
 
-    def label_args(self, meta, children):  # noqa: ANN001, ANN201
-        return children[1]
+    def label_args(self, children: list[Any]) -> _Arguments:
+        return _Arguments(children[1], children[2])
 
-    def label_arg(self, meta, children):  # noqa: ANN001, ANN201
+    def label_arg(self, children: list[Any]) -> tuple[Word, bool]:
         token = children[0]
         if token.type == "STRING":
-            return (self._string(token), True)
+            return (_string(token), True)
         return (_word(token), False)
 
-    def rename_rule(self, meta, children):  # noqa: ANN001, ANN201
-        return ReuseRuleNode(children[0], children[2], children[3], _span(meta))
+    def rename_rule(self, children: list[Any]) -> ReuseRuleNode:
+        old, _arrow, new, mode = children
+        return ReuseRuleNode(old, new, mode, _spanning(old, mode))
 
-    def name_rule(self, meta, children):  # noqa: ANN001, ANN201
-        return ReuseRuleNode(children[0], None, children[1], _span(meta))
+    def name_rule(self, children: list[Any]) -> ReuseRuleNode:
+        name, mode = children
+        return ReuseRuleNode(name, None, mode, _spanning(name, mode))
 
-    def default_rule(self, meta, children):  # noqa: ANN001, ANN201
-        return ReuseRuleNode(None, None, children[1], _span(meta))
+    def default_rule(self, children: list[Any]) -> ReuseRuleNode:
+        star, mode = children
+        return ReuseRuleNode(None, None, mode, _spanning(star, mode))
 
-    def mode(self, meta, children):  # noqa: ANN001, ANN201
+    def mode(self, children: list[Any]) -> Word:
         return _word(children[0])
+
+
+class BadCharacter(Exception):
+    """The lexer met a character that starts no token."""
+
+    def __init__(self, text: str, position: int, line: int, column: int) -> None:
+        super().__init__(f"unexpected character at {line}:{column}")
+        self.text = text
+        self.position = position
+        self.line = line
+        self.column = column
+
+
+class _HierLexer(Lexer):
+    """One regular expression over the grammar's own terminals, with line and column counts.
+
+    lark's lexers keep more state per token; this one is twice as fast, and it reads
+    its terminals from hier.lark so the grammar stays the one definition of the tokens.
+    """
+
+    def __init__(self, lexer_conf: LexerConf) -> None:
+        # Patterns first (NAME excludes the keywords itself), then literals, longest first.
+        terminals = sorted(
+            lexer_conf.terminals,
+            key=lambda t: (isinstance(t.pattern, PatternStr), -len(t.pattern.value)),
+        )
+        self.scanner = re.compile(
+            "|".join(f"(?P<{t.name}>{t.pattern.to_regexp()})" for t in terminals)
+        )
+        self.ignore = frozenset(lexer_conf.ignore)
+
+    def lex(self, data: str) -> Iterator[Token]:  # type: ignore[override]
+        match = self.scanner.match
+        ignore = self.ignore
+        position, line, line_start, size = 0, 1, 0, len(data)
+        while position < size:
+            found = match(data, position)
+            if found is None:
+                raise BadCharacter(data, position, line, position - line_start + 1)
+            kind = found.lastgroup or ""
+            end = found.end()
+            value = found.group()
+            column = position - line_start + 1
+            if kind == "COMMENT":
+                _collect_comment(
+                    Token(kind, value, position, line, column, line, column + len(value), end)
+                )
+            elif kind not in ignore:
+                yield Token(kind, value, position, line, column, line, column + end - position, end)
+            newlines = value.count("\n")
+            if newlines:
+                line += newlines
+                line_start = position + value.rfind("\n") + 1
+            position = end
+
+
+@lru_cache(maxsize=1)
+def _parser() -> Lark:
+    grammar = resources.files("automa_dsl.grammars").joinpath("hier.lark").read_text("utf-8")
+    # Positions come from the tokens, so lark need not propagate them; building the
+    # tree inline (no intermediate lark tree) roughly halves the parse time.
+    return Lark(grammar, parser="lalr", lexer=_HierLexer, transformer=_ToTree())
+
+
+# --- syntax errors -----------------------------------------------------------
 
 
 def _describe(token: Token) -> str:
@@ -345,10 +505,10 @@ def _describe(token: Token) -> str:
     text = str(token)
     if len(text) > 30:
         text = text[:27] + "..."
-    return f"`{text}`"
+    return f"`{printable(text)}`"
 
 
-def _expected_words(expected: set[str] | frozenset[str] | list[str]) -> str:
+def _expected_words(expected: Collection[str]) -> str:
     words = sorted({TERMINAL_WORDS.get(name, name.lower()) for name in expected if name})
     # Item keywords crowd the message; name them as one idea when they are all allowed.
     keyword_words = {TERMINAL_WORDS[k.upper()] for k in ITEM_KEYWORDS}
@@ -361,153 +521,235 @@ def _expected_words(expected: set[str] | frozenset[str] | list[str]) -> str:
     return ", ".join(words[:-1]) + " or " + words[-1]
 
 
-def _syntax_diagnostic(error: UnexpectedInput, text: str) -> Diagnostic:
-    if isinstance(error, UnexpectedCharacters):
-        char = text[error.pos_in_stream] if error.pos_in_stream < len(text) else ""
+def _token_hint(token: Token, expected: Collection[str], end_line: int | None) -> str | None:
+    """A fix for the common slips: a misspelt keyword, a missing comma, text after the block."""
+    if token.type == "NAME":
+        value = str(token)
+        if "HIERARCHY" in expected:
+            return did_you_mean(value, ["hierarchy"]) or "a file starts with `hierarchy NAME {`"
+        if "COMMA" in expected and ("TILDE" in expected or "AT" in expected):
+            return "separate sources with `,`"
+        if "MODULE" in expected:
+            return did_you_mean(value, list(ITEM_KEYWORDS)) or (
+                "each item starts with a keyword: " + ", ".join(f"`{k}`" for k in ITEM_KEYWORDS)
+            )
+        if "COMMA" in expected:
+            return "separate arguments with `,`"
+        if "FREEZE" in expected:
+            return did_you_mean(value, ["freeze", "finetune", "reinit"])
+    if token.type == "$END" and "RBRACE" in expected:
+        return "close the hierarchy block with `}`"
+    if set(expected) == {"$END"}:
+        where = f" on line {end_line}" if end_line else ""
+        if token.type == "HIERARCHY":
+            return "a file holds one hierarchy; put this one in a file of its own"
+        return f"the hierarchy's block ended{where}; move this inside it or remove it"
+    return None
+
+
+_CHARACTER_HINTS = {
+    "'": 'strings use double quotes: `"..."`',
+    "-": "sources follow `<-`; a reuse rename is `OLD -> NEW MODE`",
+    "<": "sources follow `<-`",
+    "[": "type arguments go in `(...)`",
+    "]": "type arguments go in `(...)`",
+    ";": "items end at the end of the line; remove the `;`",
+}
+
+
+def _syntax_diagnostic(error: UnexpectedInput | BadCharacter, collector: _Collector) -> Diagnostic:
+    text = collector.text
+    if isinstance(error, BadCharacter):
+        char = text[error.position]
         span = Span.point(error.line, error.column)
         if char == '"':
             return Diagnostic(
                 "E001",
                 "unterminated string",
                 span,
-                hint='close the string with `"` on the same line',
+                hint='close the string with `"` on the same line (strings are one line)',
             )
-        shown = repr(char)[1:-1] if not char.isprintable() else char
         return Diagnostic(
             "E001",
-            f"unexpected character `{shown}`",
+            f"unexpected character `{printable(char)}`",
             span,
-            hint=f"expected {_expected_words(error.allowed or set())}",
+            hint=_CHARACTER_HINTS.get(char)
+            or ("names use ASCII letters, digits and `_`" if char.isalpha() else None),
         )
     if isinstance(error, UnexpectedToken):
         token = error.token
+        expected = set(error.accepts or error.expected)
+        words = _expected_words(expected)
+        end_line = None
+        if set(expected) == {"$END"}:
+            before = collector.previous_token_end(token.start_pos)
+            end_line = before[0] if before else None
+        hint = _token_hint(token, expected, end_line)
         if token.type == "$END":
-            lines = text.splitlines() or [""]
-            span = Span.point(len(lines), len(lines[-1]) + 1)
-        else:
-            span = Span(token.line, token.column, token.end_line, token.end_column)  # type: ignore[arg-type]
-        expected = _expected_words(error.accepts or error.expected)
-        message = f"expected {expected}, found {_describe(token)}"
-        hint = None
-        if token.type == "NAME" and "COMMA" in (error.accepts or error.expected):
-            hint = "separate sources with `,`"
-        elif token.type == "$END" and "RBRACE" in error.expected:
-            hint = "close the hierarchy block with `}`"
-        return Diagnostic("E001", message, span, hint=hint)
-    if isinstance(error, UnexpectedEOF):
-        lines = text.splitlines() or [""]
+            before = collector.previous_token_end(len(text))
+            line, column = before or (1, 1)
+            return Diagnostic(
+                "E001",
+                f"expected {words}, found the end of the file",
+                Span.point(line, column),
+                hint,
+            )
+        before = collector.previous_token_end(token.start_pos)
+        starts_an_item = token.type in _ITEM_TERMINALS or token.type == "RBRACE"
+        if before is not None and before[0] < token.line and starts_an_item and end_line is None:
+            # What is missing belongs at the end of the line before, not on the next item.
+            return Diagnostic(
+                "E001",
+                f"expected {words}, found {_describe(token)} on line {token.line}",
+                Span.point(*before),
+                hint,
+            )
         return Diagnostic(
-            "E001",
-            "unexpected end of the file",
-            Span.point(len(lines), len(lines[-1]) + 1),
+            "E001", f"expected {words}, found {_describe(token)}", _token_span(token), hint
         )
-    return Diagnostic("E001", str(error).splitlines()[0], None)  # pragma: no cover
+    line, column = collector.previous_token_end(len(text)) or (1, 1)
+    return Diagnostic("E001", "unexpected end of the file", Span.point(line, column))
 
 
-def _blank_broken_item(text: str, line: int) -> str | None:
-    """Blank the item around `line` (keeping newlines) so that parsing can go on after it."""
-    lines = text.split("\n")
-    start = min(max(line - 1, 0), len(lines) - 1)
-    while start > 0 and not _ITEM_LINE.match(lines[start]):
+def _error_place(error: UnexpectedInput | BadCharacter) -> tuple[int, int] | None:
+    """Where the parser stopped, or None at the end of the file."""
+    if isinstance(error, UnexpectedToken):
+        if error.token.type == "$END":
+            return None
+        return error.token.line, error.token.column
+    if isinstance(error, BadCharacter):
+        return error.line, error.column
+    return None
+
+
+def _broken_item(lines: list[str], line: int, column: int) -> tuple[int, int] | None:
+    """The lines [start, end) of the item that holds a syntax error, or None to stop."""
+    closing = next(
+        (i for i in range(len(lines) - 1, -1, -1) if lines[i].lstrip().startswith("}")), None
+    )
+    error = line - 1
+    if closing is None or error > closing:
+        return None
+    anchor = error
+    at_line_start = lines[error][: column - 1].strip() == ""
+    # An error on the first token of an item (or of the final `}`) means the item before it
+    # is unfinished: `detect(Object` followed by the next `module` line.
+    if at_line_start and (error == closing or _ITEM_LINE.match(lines[error])):
+        anchor = error - 1
+    if anchor >= closing:
+        return None
+    start = anchor
+    while start >= 0 and not _ITEM_LINE.match(lines[start]):
         start -= 1
-    if start == 0 and not _ITEM_LINE.match(lines[0]):
+    if start < 0:
         return None
-    end = line  # first line after the error line
-    while end < len(lines) and not _ITEM_LINE.match(lines[end]):
-        if lines[end].strip() == "}" and end == len(lines) - 1:
-            break
+    end = start + 1
+    while end < closing and not _ITEM_LINE.match(lines[end]):
         end += 1
-    if end >= len(lines):
-        return None
-    for index in range(start, end):
-        lines[index] = " " * len(lines[index])
-    return "\n".join(lines)
+    return start, end
 
 
-def _parse_once(
-    text: str,
-) -> tuple[object | None, list[Comment], list[Diagnostic], UnexpectedInput | None]:
-    comments: list[Comment] = []
+@dataclass
+class _Attempt:
+    tree: Document | None
+    collector: _Collector
+    renamed: list[Diagnostic]
+    error: UnexpectedInput | BadCharacter | None
+
+
+MAX_KEYWORD_RENAMES = 100
+
+
+def _starts_line(text: str, token: Token) -> bool:
+    # An item keyword that starts a line is the next item, not a misused name.
+    start = token.start_pos or 0
+    return text[text.rfind("\n", 0, start) + 1 : start].strip() == ""
+
+
+def _parse_once(text: str) -> _Attempt:
+    collector = _Collector(text)
     renamed: list[Diagnostic] = []
-    line_starts = _line_starts(text)
-
-    def keep_comment(token: Token) -> None:
-        start = line_starts[token.line - 1]  # type: ignore[operator]
-        before = text[start : token.start_pos]
-        comments.append(Comment(str(token), token.line, token.column, before.strip() == ""))  # type: ignore[arg-type]
 
     def on_error(error: UnexpectedInput) -> bool:
         # A keyword where a name belongs is E103, and parsing goes on as if it were a name.
-        if isinstance(error, UnexpectedToken) and error.token.type in KEYWORD_TERMINALS:
-            if "NAME" in error.expected:
-                token = error.token
-                renamed.append(
-                    Diagnostic(
-                        "E103",
-                        f"`{token}` is a keyword and cannot be a name",
-                        Span(token.line, token.column, token.end_line, token.end_column),  # type: ignore[arg-type]
-                        hint=f"rename it, e.g. `{str(token).capitalize()}`",
-                    )
+        if (
+            isinstance(error, UnexpectedToken)
+            and error.token.type in KEYWORD_TERMINALS
+            and "NAME" in error.expected
+            and (not _starts_line(text, error.token) or "STAR" in error.expected)
+            and len(renamed) < MAX_KEYWORD_RENAMES
+        ):
+            token = error.token
+            renamed.append(
+                Diagnostic(
+                    "E103",
+                    f"`{token}` is a keyword and cannot be a name",
+                    _token_span(token),
+                    hint=f"rename it, e.g. `{str(token).capitalize()}`",
                 )
-                error.interactive_parser.feed_token(Token.new_borrow_pos("NAME", str(token), token))
-                return True
+            )
+            error.interactive_parser.feed_token(Token.new_borrow_pos("NAME", str(token), token))
+            return True
         raise error
 
-    parser = _parser()
-    reset = _COMMENT_SINK.set(keep_comment)
+    reset = _COLLECTOR.set(collector)
     try:
-        tree = parser.parse(text, on_error=on_error)
-    except UnexpectedInput as error:
-        return None, comments, renamed, error
+        tree = _parser().parse(text, on_error=on_error)
+    except (UnexpectedInput, BadCharacter) as error:
+        return _Attempt(None, collector, renamed, error)
     finally:
-        _COMMENT_SINK.reset(reset)
-    return tree, comments, renamed, None
+        _COLLECTOR.reset(reset)
+    return _Attempt(tree, collector, renamed, None)  # type: ignore[arg-type]
 
 
-def _line_starts(text: str) -> list[int]:
-    starts = [0]
-    for index, char in enumerate(text):
-        if char == "\n":
-            starts.append(index + 1)
-    return starts
+def _too_large(text: str) -> Diagnostic | None:
+    if len(text) * 4 <= MAX_SOURCE_BYTES:
+        return None
+    size = len(text.encode("utf-8", errors="surrogatepass"))
+    if size <= MAX_SOURCE_BYTES:
+        return None
+    return Diagnostic(
+        "E001",
+        f"the file is {size:,} bytes; the limit is {MAX_SOURCE_BYTES:,}",
+        Span.point(1, 1),
+        hint="a hierarchy this large is almost certainly not hand-written; split it",
+    )
 
 
 def parse(text: str) -> ParseResult:
     """Parse `.hier` text into a syntax tree, collecting comments and syntax errors."""
-    size = len(text.encode("utf-8", errors="surrogatepass"))
-    if size > MAX_SOURCE_BYTES:
+    too_large = _too_large(text)
+    if too_large is not None:
+        return ParseResult(None, diagnostics=[too_large])
+    first = _parse_once(text)
+    if first.error is None:
         return ParseResult(
-            None,
-            diagnostics=[
-                Diagnostic(
-                    "E001",
-                    f"the file is {size:,} bytes; the limit is {MAX_SOURCE_BYTES:,}",
-                    Span.point(1, 1),
-                    hint="a hierarchy this large is almost certainly not hand-written; split it",
-                )
-            ],
+            first.tree, first.collector.comments, first.renamed + first.collector.problems
         )
-    tree, comments, problems, error = _parse_once(text)
-    if error is None:
-        string_problems: list[Diagnostic] = []
-        document = _ToTree(string_problems).transform(tree)
-        return ParseResult(document, comments, problems + string_problems)
 
-    # Report further syntax errors by blanking the broken item and parsing again.
-    diagnostics = problems + [_syntax_diagnostic(error, text)]
+    # Report more syntax errors: blank the broken item and parse again, but only count
+    # errors past what was blanked, so that one slip never reports a cascade.
+    diagnostics = list(first.renamed)
+    attempt = first
+    blanked_until = 0
     current = text
-    while len(diagnostics) < MAX_SYNTAX_ERRORS:
-        line = diagnostics[-1].line
-        blanked = _blank_broken_item(current, line)
-        if blanked is None:
+    while attempt.error is not None and len(diagnostics) < MAX_SYNTAX_ERRORS:
+        place = _error_place(attempt.error)
+        if attempt is not first and place is not None and place[0] <= blanked_until:
             break
-        current = blanked
-        _, _, more, next_error = _parse_once(current)
-        diagnostics.extend(d for d in more if d not in diagnostics)
-        if next_error is None:
+        diagnostics.append(_syntax_diagnostic(attempt.error, attempt.collector))
+        if place is None:
             break
-        follow_up = _syntax_diagnostic(next_error, current)
-        if follow_up.line <= line:
+        lines = current.split("\n")
+        region = _broken_item(lines, *place)
+        if region is None:
             break
-        diagnostics.append(follow_up)
-    return ParseResult(None, comments, diagnostics)
+        # Items before the broken one parsed already: blank them too, so the next parse is short.
+        first_item = next(i for i in range(len(lines)) if _ITEM_LINE.match(lines[i]))
+        start, end = region
+        lines[min(first_item, start) : end] = [""] * (end - min(first_item, start))
+        current = "\n".join(lines)
+        blanked_until = end
+        attempt = _parse_once(current)
+        diagnostics.extend(d for d in attempt.renamed if d not in diagnostics)
+    return ParseResult(None, first.collector.comments, diagnostics)
