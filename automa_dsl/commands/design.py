@@ -344,6 +344,9 @@ def run(args: argparse.Namespace) -> int:
         shown = last.problem or render_all(last.errors, last.source, use_color(sys.stderr))
         print(shown, file=sys.stderr)
     message = result.stopped or "no valid hierarchy"
+    if result.rounds and not result.fatal:
+        where = "in the report's last round" if args.json else "above"
+        message += f"; the last answer's problems are {where} (more --rounds may help)"
     if args.output:
         message += f"; `{args.output}` was not written"
     if result.fatal is not None and not isinstance(result.fatal, AnswerTooLarge):

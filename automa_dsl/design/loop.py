@@ -155,6 +155,6 @@ def run_design(
             messages.append(repair_message(current.feedback(), request.structured))
     result.stopped = (
         f"no valid hierarchy after {len(result.rounds)} round"
-        f"{'s' * (len(result.rounds) != 1)}; the last answer's problems are shown above"
+        f"{'s' * (len(result.rounds) != 1)}"
     )
     return result

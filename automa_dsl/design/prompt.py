@@ -31,7 +31,7 @@ _TYPE_LINES = {
 
 def _allowed(kind: str) -> str:
     labels = ALLOWED_LABELS[kind]
-    return ", ".join(f"`{label}`" for label in labels) if labels else "no label"
+    return ", ".join(f"`{label}`" for label in labels) if labels else "none"
 
 
 def language_summary() -> str:
@@ -56,7 +56,7 @@ hierarchy NAME {{
   parent instruction input module output reuse from freeze finetune reinit) are not names.
 - Module types and the labels each allows:
 {types}
-- Sources (`<-`) are inputs and earlier modules the module attends to; they must not form a
+- Sources (`<-`) are the inputs and other modules the module attends to; they must not form a
   cycle and every module needs at least one. `Image@label` focuses a `point2d` module on the
   patch of its own label; `Lang@label` focuses a `category` module on the words that spell it.
 - Labels (`~`) say where supervision comes from: `slot(NAME)` the word that fills `{{NAME}}` in
@@ -94,13 +94,15 @@ class DesignRequest:
 def _answer_format(structured: bool) -> str:
     if structured:
         return (
-            "Answer with one JSON object that follows this JSON Schema, and nothing else:\n"
+            "Answer with one JSON object that follows this JSON Schema, and nothing else. Set "
+            "`parent` and `reuse` to null (the reference's tell its own history):\n"
             f"```json\n{json.dumps(json_schema(), separators=(',', ':'))}\n```"
         )
     return (
         "Answer with the complete file in one ```hier code block and nothing else. Keep the "
-        "reference's inputs and their sizes unless the task needs others, and give each module "
-        "a one-line doc string with its rationale."
+        "reference's inputs and their sizes unless the task needs others, leave out its "
+        "`parent` and `reuse` (they tell its own history), and give each module a one-line "
+        "doc string with its rationale."
     )
 
 

@@ -103,8 +103,8 @@ def test_loop_stops_after_n_rounds_with_the_last_diagnostics(run_cli, tmp_path) 
     assert "round 1: 1 error (E203)" in err and "round 2: 1 error (E202)" in err
     assert "error[E302]: the output `TopLoc` is a point2d module" in err
     assert err.rstrip().endswith(
-        f"no valid hierarchy after 3 rounds; the last answer's problems are shown above; "
-        f"`{out}` was not written"
+        "no valid hierarchy after 3 rounds; the last answer's problems are above "
+        f"(more --rounds may help); `{out}` was not written"
     )
     assert out.read_text() == "# an earlier design, kept\n"
 
