@@ -122,8 +122,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _request(args: argparse.Namespace) -> DesignRequest:
     from automa_dsl.design import DesignError, DesignRequest, load_frames
+    from automa_dsl.design.frames import DEFAULT_FRAME_COUNT
     from automa_dsl.loader import UnreadableSource, analyse_path
 
+    if not args.instruction.strip():
+        raise CommandError('the instruction is empty; pass one, e.g. "lift the red block"')
     try:
         example = analyse_path(args.example)
     except UnreadableSource as error:
@@ -137,7 +140,9 @@ def _request(args: argparse.Namespace) -> DesignRequest:
     frames = None
     if args.frames:
         try:
-            frames = load_frames(args.frames, args.demo or 0, args.frame_count or 4, args.image_key)
+            frames = load_frames(
+                args.frames, args.demo or 0, args.frame_count or DEFAULT_FRAME_COUNT, args.image_key
+            )
         except DesignError as error:
             raise CommandError(str(error)) from None
     else:

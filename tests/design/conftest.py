@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from automa_dsl.cli import build_parser, main
+import automa_dsl.commands._common  # noqa: F401
+from automa_dsl.cli import main
 
-# `use_color(stream=sys.stdout)` binds its default stream when the commands are first
-# imported; import them now, before a test swaps sys.stdout for a capture that it later closes.
-build_parser()
+# `use_color(stream=sys.stdout)` binds its default stream at import: import it here, before a
+# test swaps sys.stdout for a capture that it closes afterwards.
 
 ROOT = Path(__file__).resolve().parents[2]
 LIBRARY = ROOT / "hierarchies"

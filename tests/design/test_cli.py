@@ -209,10 +209,14 @@ def test_transcripts_keep_frames_as_digests(run_cli, tmp_path: Path) -> None:
         (["--url", "http://127.0.0.1:1"], "--url is for --backend openai"),
         (["--transcript", "t.json"], "--transcript is for --backend replay"),
         (["-o", str(LIBRARY)], "is a folder"),
+        (["--instruction", "  "], "the instruction is empty"),
     ],
 )
 def test_bad_input_is_one_line_with_a_fix(run_cli, args: list[str], says: str) -> None:
-    status, out, err = run_cli("design", "put the milk in its bin", "--example", STACK, *args)
+    instruction = "put the milk in its bin"
+    if args[:1] == ["--instruction"]:
+        instruction, args = args[1], args[2:]
+    status, out, err = run_cli("design", instruction, "--example", STACK, *args)
     assert status == 2
     assert out == ""
     assert says in err and err.count("\n") == 1, err
