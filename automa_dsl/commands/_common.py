@@ -10,9 +10,9 @@ from automa_dsl.cli import CommandError
 from automa_dsl.files import MissingPath, collect_hier_files
 
 
-def use_color(stream: object = sys.stdout) -> bool:
-    """Colour only for a terminal, and never when NO_COLOR is set."""
-    isatty = getattr(stream, "isatty", None)
+def use_color(stream: object | None = None) -> bool:
+    """Colour only for a terminal (stdout by default), and never when NO_COLOR is set."""
+    isatty = getattr(stream if stream is not None else sys.stdout, "isatty", None)
     return bool(isatty and isatty()) and "NO_COLOR" not in os.environ
 
 
