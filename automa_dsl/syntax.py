@@ -14,7 +14,7 @@ from typing import Any, Protocol
 from lark import Lark, Token, Transformer
 from lark.common import LexerConf
 from lark.exceptions import UnexpectedInput, UnexpectedToken
-from lark.lexer import Lexer, PatternStr
+from lark.lexer import Lexer, LexerState, PatternStr
 
 from automa_dsl.diagnostics import Diagnostic, Span, did_you_mean
 
@@ -463,10 +463,17 @@ class _HierLexer(Lexer):
         )
         self.ignore = frozenset(lexer_conf.ignore)
 
-    def lex(self, data: str) -> Iterator[Token]:  # type: ignore[override]
+    # lark hands over its lexer state, so that parsing can resume after an E103 rename.
+    __future_interface__ = 2
+
+    def lex(self, lexer_state: LexerState, parser_state: Any) -> Iterator[Token]:
         match = self.scanner.match
         ignore = self.ignore
-        position, line, line_start, size = 0, 1, 0, len(data)
+        source = lexer_state.text
+        data: str = getattr(source, "text", source)
+        size: int = getattr(source, "end", len(data))
+        counter = lexer_state.line_ctr
+        position, line, line_start = counter.char_pos, counter.line, counter.line_start_pos
         while position < size:
             found = match(data, position)
             if found is None:
@@ -475,17 +482,20 @@ class _HierLexer(Lexer):
             end = found.end()
             value = found.group()
             column = position - line_start + 1
-            if kind == "COMMENT":
-                _collect_comment(
-                    Token(kind, value, position, line, column, line, column + len(value), end)
-                )
-            elif kind not in ignore:
-                yield Token(kind, value, position, line, column, line, column + end - position, end)
+            token = Token(kind, value, position, line, column, line, column + end - position, end)
             newlines = value.count("\n")
             if newlines:
                 line += newlines
                 line_start = position + value.rfind("\n") + 1
             position = end
+            if kind == "COMMENT":
+                _collect_comment(token)
+            elif kind not in ignore:
+                counter.char_pos, counter.line, counter.line_start_pos = position, line, line_start
+                counter.column = position - line_start + 1
+                lexer_state.last_token = token
+                yield token
+        counter.char_pos, counter.line, counter.line_start_pos = position, line, line_start
 
 
 @lru_cache(maxsize=1)
