@@ -181,7 +181,12 @@ class _Checker:
                         "E205", "`action(0)` has zero width", key, "write `action(N)` with N > 0"
                     )
                 if module_type.horizon == 0:
-                    self.report("E205", "an action horizon must be at least 1", key)
+                    self.report(
+                        "E205",
+                        "an action horizon must be at least 1",
+                        key,
+                        "write `horizon=H` with H > 0, or leave it out for one step",
+                    )
 
     def image(self, image: ImageType, key: tuple[object, ...]) -> None:
         if 0 in (image.height, image.width, image.patch):
@@ -289,12 +294,13 @@ class _Checker:
             if isinstance(module.type, LatentType):
                 hint = "a `latent` module has no head; drop the label"
             else:
-                hint = (
-                    "use " + " or ".join(f"`{k}`" for k in allowed) + f" for a {module.type.kind}"
-                )
+                kinds = [f"`{k}`" for k in allowed]
+                listed = kinds[0] if len(kinds) == 1 else ", ".join(kinds[:-1]) + " or " + kinds[-1]
+                hint = f"use {listed} for a {module.type.kind}"
             self.report(
                 "E201",
-                f"a `{label.kind}` label does not fit the {module.type.kind} module "
+                f"{'an' if label.kind[0] in 'aeiou' else 'a'} `{label.kind}` label does not fit "
+                f"the {module.type.kind} module "
                 f"`{module.name}`",
                 key,
                 hint=hint,

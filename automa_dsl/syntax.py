@@ -58,6 +58,7 @@ KEYWORD_TERMINALS = frozenset(
 )
 ITEM_KEYWORDS = ("version", "parent", "instruction", "input", "module", "output", "reuse")
 _ITEM_TERMINALS = frozenset(keyword.upper() for keyword in ITEM_KEYWORDS)
+_MODE_TERMINALS = frozenset({"FREEZE", "FINETUNE", "REINIT"})
 _ITEM_LINE = re.compile(r"^\s*(?:" + "|".join(ITEM_KEYWORDS) + r")\b")
 
 
@@ -546,7 +547,9 @@ def _token_hint(token: Token, expected: Collection[str], end_line: int | None) -
         if "COMMA" in expected:
             return "separate arguments with `,`"
         if "FREEZE" in expected:
-            return did_you_mean(value, ["freeze", "finetune", "reinit"])
+            return did_you_mean(value, ["freeze", "finetune", "reinit"]) or (
+                "end each reuse rule with its mode: `freeze`, `finetune` or `reinit`"
+            )
     if token.type == "$END" and "RBRACE" in expected:
         return "close the hierarchy block with `}`"
     if set(expected) == {"$END"}:
@@ -605,7 +608,11 @@ def _syntax_diagnostic(error: UnexpectedInput | BadCharacter, collector: _Collec
                 hint,
             )
         before = collector.previous_token_end(token.start_pos)
-        starts_an_item = token.type in _ITEM_TERMINALS or token.type == "RBRACE"
+        # A token on a later line that starts an item (or a reuse rule that lacks its mode)
+        # means the line before is unfinished.
+        starts_an_item = (
+            token.type in _ITEM_TERMINALS or token.type == "RBRACE" or expected <= _MODE_TERMINALS
+        )
         if before is not None and before[0] < token.line and starts_an_item and end_line is None:
             # What is missing belongs at the end of the line before, not on the next item.
             return Diagnostic(
