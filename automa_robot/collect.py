@@ -52,6 +52,7 @@ class CollectConfig:
     seed: int = 0
     workers: int = 1
     camera: str = DEFAULT_CAMERA
+    merge_every: int = MERGE_EVERY
 
 
 @dataclass
@@ -282,7 +283,7 @@ def _run_attempts(
         if on_attempt is not None:
             on_attempt(report, attempt)
         overdue = unmerged and time.perf_counter() - last_merge > MERGE_INTERVAL
-        if unmerged >= MERGE_EVERY or overdue:
+        if unmerged >= config.merge_every or overdue:
             _merge(config, meta, parts)
             unmerged, last_merge = 0, time.perf_counter()
 

@@ -5,7 +5,8 @@ Layout (robomimic-compatible):
                                        camera, image_size, uv_convention
   data/demo_<i>/                attrs: num_samples, instruction, slots (JSON),
                                        object_names (JSON), seed, episode
-  data/demo_<i>/obs/<key>       (T, ...) e.g. agentview_image (T, H, W, 3) uint8
+  data/demo_<i>/obs/<key>       (T, ...) e.g. agentview_image (T, H, W, 3) uint8, and
+                                robot0_eef_pose (T, 7): eef site position, axis-angle, opening
   data/demo_<i>/actions         (T, A)   states (T, S)   rewards (T,)   dones (T,)
   data/demo_<i>/labels/object_uv      (T, K, 2) float32, (u, v) = (column, row) pixels
   data/demo_<i>/labels/object_visible (T, K) bool, in frame and not occluded

@@ -72,8 +72,14 @@ class _Recorder:
         self._add("states", sim.get_state().flatten())
         eef_pos = np.array(sim.data.site_xpos[self.site_id])
         eef_rot = np.array(sim.data.site_xmat[self.site_id]).reshape(3, 3)
+        rotation = Rotation.from_matrix(eef_rot)
         self._add("labels/eef_pos", eef_pos.astype(np.float32))
-        self._add("labels/eef_quat", Rotation.from_matrix(eef_rot).as_quat().astype(np.float32))
+        self._add("labels/eef_quat", rotation.as_quat().astype(np.float32))
+        # The 7-wide pose hierarchies read through field(robot0_eef_pose): site position,
+        # site rotation as axis-angle, and the finger opening in metres.
+        opening = float(np.abs(obs["robot0_gripper_qpos"]).sum())
+        pose = np.concatenate([eef_pos, rotation.as_rotvec(), [opening]]).astype(np.float32)
+        self._add("obs/robot0_eef_pose", pose)
         points = self.task_env.object_points()
         self._add("labels/object_pos", points.astype(np.float32))
         if self.projector is not None:

@@ -12,6 +12,10 @@ PALETTE: dict[str, tuple[float, float, float]] = {
 }
 
 
+# Colours a stack_dist instruction may name; distractors may take any palette colour.
+TARGET_COLOURS = ("red", "green", "blue", "yellow")
+
+
 def rgba(name: str) -> tuple[float, float, float, float]:
     """The opaque RGBA of palette colour ``name``."""
     r, g, b = PALETTE[name]

@@ -54,7 +54,7 @@ def controller_config(robot: str) -> dict[str, Any]:
 
 
 def apply_fast_render(env: Any) -> None:
-    """Turn off shadows, reflections, skybox and MSAA on the env's offscreen context."""
+    """Turn off shadows, reflections, skybox and MSAA; size the offscreen buffer to the camera."""
     import mujoco
 
     context = env.sim._render_context_offscreen
@@ -68,9 +68,17 @@ def apply_fast_render(env: Any) -> None:
     ):
         context.scn.flags[flag] = 0
     model = env.sim.model._model
-    if model.vis.quality.offsamples != 0:
-        # The multisample buffer is sized when the context is made, so rebuild it.
+    # The default 640x480 buffer is cleared and resolved every frame, whatever the viewport;
+    # robosuite grows it again by itself if a larger image is ever asked for.
+    width = max(getattr(env, "camera_widths", None) or [model.vis.global_.offwidth])
+    height = max(getattr(env, "camera_heights", None) or [model.vis.global_.offheight])
+    if (model.vis.quality.offsamples, model.vis.global_.offwidth, model.vis.global_.offheight) != (
+        0, width, height
+    ):
+        # Sample count and size are fixed when the context is made, so rebuild it.
         model.vis.quality.offsamples = 0
+        model.vis.global_.offwidth = width
+        model.vis.global_.offheight = height
         context.gl_ctx.make_current()
         context.con.free()
         context._set_mujoco_context_and_buffers()

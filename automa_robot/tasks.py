@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from automa_robot.palette import PALETTE, rgba
+from automa_robot.palette import PALETTE, TARGET_COLOURS, rgba
 from automa_robot.sim import apply_fast_render, configure_runtime, controller_config
 
 DEFAULT_ROBOT = "Panda"
@@ -136,7 +136,7 @@ class TaskEnv:
         return np.stack([self._point(name) for name in self.episode.object_names])
 
     def object_root_bodies(self) -> list[int | None]:
-        """Root body id of each labelled object, or None for a place (the target bin)."""
+        """Body id of each labelled object (bin 2's body for the target compartment)."""
         assert self.episode is not None, "reset first"
         return [self._root_body(name) for name in self.episode.object_names]
 
@@ -150,7 +150,8 @@ class TaskEnv:
     def _root_body(self, name: str) -> int | None:
         if self.spec.name.startswith("sort"):
             if name == "bin":
-                return None
+                # The compartment point sits on the floor geom of bin 2; that does not hide it.
+                return int(self.env.sim.model.body_name2id("bin2"))
             obj = self.env.objects[SORT_OBJECTS.index(name)]
             return int(self.env.obj_body_id[obj.name])
         return int(self.env.cube_body_ids[self.episode.extra["cube_of"][name]])
@@ -208,19 +209,30 @@ _TASK_KWARGS: dict[str, dict[str, Any]] = {
 }
 
 
+# lift and stack keep robosuite's fixed colours (a red cube; red on green), which the
+# growth chain lift -> stack -> stack_dist reuses; stack_dist draws them per episode.
+FIXED_COLOURS = {"lift": ("red",), "stack": ("red", "green")}
+
+
 def _sample_cubes(task_env: TaskEnv, rng: np.random.Generator, seed: int) -> Episode:
     """Colours for each cube; cube 0 is the one to move, cube 1 the one to stack on."""
     n_cubes = len(task_env.env.half_sizes)
-    colours = [str(c) for c in rng.choice(list(PALETTE), size=n_cubes, replace=False)]
-    task_env.env.next_rgba = [rgba(c) for c in colours]
-    if task_env.spec.name == "lift":
-        slots = {"object": colours[0]}
+    name = task_env.spec.name
+    if name in FIXED_COLOURS:
+        colours = list(FIXED_COLOURS[name])
     else:
-        slots = {"top": colours[0], "bottom": colours[1]}
+        colours = [str(c) for c in rng.choice(TARGET_COLOURS, size=2, replace=False)]
+        rest = [c for c in PALETTE if c not in colours]
+        colours += [str(c) for c in rng.choice(rest, size=n_cubes - 2, replace=False)]
+    task_env.env.next_rgba = [rgba(c) for c in colours]
+    if name == "lift":
+        slots = {"task": "lift", "object": colours[0]}
+    else:
+        slots = {"task": "stack", "top": colours[0], "bottom": colours[1]}
     return Episode(
         seed=seed,
         instruction=task_env.spec.instruction.format(**slots),
-        slots={"task": task_env.spec.name, **slots},
+        slots=slots,
         object_names=colours,
         extra={"cube_of": {c: i for i, c in enumerate(colours)}},
     )
@@ -231,6 +243,7 @@ def _sample_sort(task_env: TaskEnv, rng: np.random.Generator, seed: int) -> Epis
     target = int(rng.integers(len(SORT_OBJECTS)))
     task_env.env.target_index = target
     slots = {"object": SORT_OBJECTS[target]}
+    # Three distractors are the other three PickPlace objects, always all on the table.
     if task_env.spec.distractors:
         names = [SORT_OBJECTS[target]] + [o for o in SORT_OBJECTS if o != SORT_OBJECTS[target]]
     else:
@@ -238,7 +251,7 @@ def _sample_sort(task_env: TaskEnv, rng: np.random.Generator, seed: int) -> Epis
     return Episode(
         seed=seed,
         instruction=task_env.spec.instruction.format(**slots),
-        slots={"task": task_env.spec.name, **slots},
+        slots={"task": "sort", **slots},
         object_names=names + ["bin"],
     )
 

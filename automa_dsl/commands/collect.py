@@ -27,6 +27,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--camera", default="agentview", help="robosuite camera name")
     parser.add_argument("--seed", type=int, default=0, help="base seed of the episode stream")
     parser.add_argument("--workers", type=int, default=1, help="simulator processes")
+    parser.add_argument(
+        "--merge-every", type=int, default=25, help="demos between merges into --out (default 25)"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the run report as JSON")
     parser.set_defaults(handler=run)
@@ -52,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         workers=args.workers,
         camera=args.camera,
+        merge_every=max(1, args.merge_every),
     )
     bar = None
     if not args.no_progress and not args.json:

@@ -31,10 +31,14 @@ def run_info(args: argparse.Namespace) -> int:
         print(json.dumps(summary, indent=2))
         return 0
     steps = summary["steps_per_demo"]
-    print(f"{summary['path']}: task {summary['task']}, robot {summary['robot']}, "
-          f"camera {summary['camera']} {summary['image_size']}px ({summary['env_name']})")
-    print(f"  {summary['demos']} demos, {summary['total_steps']} steps "
-          f"(per demo mean {steps['mean']:.1f}, min {steps['min']}, max {steps['max']})")
+    print(
+        f"{summary['path']}: task {summary['task']}, robot {summary['robot']}, "
+        f"camera {summary['camera']} {summary['image_size']}px ({summary['env_name']})"
+    )
+    print(
+        f"  {summary['demos']} demos, {summary['total_steps']} steps "
+        f"(per demo mean {steps['mean']:.1f}, min {steps['min']}, max {steps['max']})"
+    )
     print(f"  {summary['instructions']} distinct instructions; slot values:")
     for slot, values in summary["slot_values"].items():
         print(f"    {slot}: {', '.join(values)}")

@@ -23,8 +23,10 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps([asdict(spec) for spec in TASKS.values()], indent=2))
         return 0
     for spec in TASKS.values():
-        print(f"{spec.name:<11} {spec.instruction!r}  slots: {', '.join(spec.slots)}; "
-              f"distractors: {spec.distractors}; paper: {spec.paper_demos} demos, "
-              f"~{spec.paper_steps} steps")
+        print(
+            f"{spec.name:<11} {spec.instruction!r}  slots: {', '.join(spec.slots)}; "
+            f"distractors: {spec.distractors}; paper: {spec.paper_demos} demos, "
+            f"~{spec.paper_steps} steps"
+        )
         print(f"{'':<11} success: {spec.success}")
     return 0

@@ -1,0 +1,58 @@
+"""Every task on the real simulator: experts succeed and the dataset has the promised layout."""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from automa_robot.dataset import demo_names
+from automa_robot.tasks import TASKS
+from tests.robot.conftest import DEMOS_PER_TASK, IMAGE
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_expert_demos_end_in_success(datasets, task):
+    with h5py.File(datasets[task], "r") as handle:
+        names = demo_names(handle)
+        assert len(names) == DEMOS_PER_TASK
+        for name in names:
+            demo = handle["data"][name]
+            # The sparse reward is the task's success check after each action.
+            rewards = demo["rewards"][:]
+            assert rewards[-1] == 1.0, f"{task}/{name} does not end in success"
+            assert rewards[0] == 0.0, f"{task}/{name} starts already solved"
+            assert demo.attrs["num_samples"] <= TASKS[task].max_steps
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_robomimic_layout_and_labels(datasets, task):
+    with h5py.File(datasets[task], "r") as handle:
+        data = handle["data"]
+        env_args = json.loads(data.attrs["env_args"])
+        assert env_args["type"] == 1 and env_args["env_kwargs"]["camera_heights"] == IMAGE
+        names = demo_names(handle)
+        assert data.attrs["total"] == sum(data[n].attrs["num_samples"] for n in names)
+        demo = data[names[0]]
+        steps = demo.attrs["num_samples"]
+        objects = json.loads(demo.attrs["object_names"])
+        slots = json.loads(demo.attrs["slots"])
+        assert slots["task"] == task.split("_")[0]
+        # Slot values name labelled objects, so a label expression can resolve them.
+        for slot in TASKS[task].slots:
+            assert slots[slot] in objects
+            assert slots[slot] in demo.attrs["instruction"]
+        assert demo["obs/agentview_image"].shape == (steps, IMAGE, IMAGE, 3)
+        assert demo["obs/agentview_image"].dtype == np.uint8
+        for key in ("actions", "states", "rewards", "dones"):
+            assert demo[key].shape[0] == steps
+        assert demo["dones"][-1] == 1 and demo["dones"][:-1].sum() == 0
+        assert demo["labels/object_uv"].shape == (steps, len(objects), 2)
+        assert demo["labels/object_visible"].shape == (steps, len(objects))
+        assert demo["labels/eef_quat"].shape == (steps, 4)
+        # The labelled eef site is where robosuite's own eef position observation is.
+        np.testing.assert_allclose(demo["labels/eef_pos"][:], demo["obs/robot0_eef_pos"][:],
+                                   atol=1e-4)
+        assert demo["labels/eef_visible"][0]
