@@ -84,19 +84,21 @@ def toplevel(cwd: str | os.PathLike[str] | None = None) -> Path:
     """The top folder of the repository around `cwd`, or GitError."""
     result = run_git(["rev-parse", "--show-toplevel"], cwd=cwd, check=False)
     if result.returncode != 0:
-        raise GitError(
-            "not inside a git repository; run this in one, or use --global for all of them"
-        )
+        where = f" ({cwd})" if cwd is not None else ""
+        raise GitError(f"not inside a git repository{where}; run this in one")
     return Path(result.stdout.decode("utf-8").strip())
 
 
-def repo_path(path: str, cwd: str | os.PathLike[str] | None = None) -> str:
-    """`path` (relative to `cwd` or absolute) as a path from the repository's top folder."""
-    top = toplevel(cwd).resolve()
-    here = Path(cwd or os.getcwd()).resolve()
-    absolute = Path(os.path.normpath(here / path))
+def repo_path(path: str, cwd: str | os.PathLike[str] | None = None) -> tuple[Path, str]:
+    """The repository holding `path` and the path from its top folder (the file may be gone)."""
+    absolute = Path(os.path.normpath(Path(cwd or os.getcwd()) / path))
+    folder = absolute.parent
+    while not folder.is_dir() and folder != folder.parent:
+        folder = folder.parent
+    top = toplevel(folder).resolve()
+    located = folder.resolve() / absolute.relative_to(folder)
     try:
-        return absolute.relative_to(top).as_posix()
+        return top, located.relative_to(top).as_posix()
     except ValueError:
         raise GitError(f"`{path}` is outside the repository at {top}") from None
 
@@ -114,10 +116,11 @@ class Revision:
     old_path: str | None  # None: the commit added the file
 
 
-def file_history(path: str, cwd: str | os.PathLike[str] | None = None) -> list[Revision]:
-    """Commits that touched `path`, newest first, following renames of the file."""
-    top = toplevel(cwd)
-    current = repo_path(path, cwd)
+def file_history(
+    path: str, cwd: str | os.PathLike[str] | None = None
+) -> tuple[Path, list[Revision]]:
+    """The repository and the commits that touched `path`, newest first, following renames."""
+    top, current = repo_path(path, cwd)
     result = run_git(
         [
             "-c",
@@ -155,7 +158,7 @@ def file_history(path: str, cwd: str | os.PathLike[str] | None = None) -> list[R
         revisions.append(Revision(commit, short, date, author, subject, new_path, old_path))
         if old_path is not None:
             current = old_path
-    return revisions
+    return top, revisions
 
 
 # --- installing the drivers -----------------------------------------------------
@@ -204,7 +207,12 @@ def global_attributes_file() -> Path:
 def _scope(global_: bool, cwd: str | os.PathLike[str] | None) -> tuple[str, Path]:
     if global_:
         return "--global", global_attributes_file()
-    return "--local", toplevel(cwd) / ".gitattributes"
+    try:
+        return "--local", toplevel(cwd) / ".gitattributes"
+    except GitError:
+        raise GitError(
+            "not inside a git repository; run this in one, or use --global for all of yours"
+        ) from None
 
 
 def _config_get(scope: str, key: str, cwd: str | os.PathLike[str] | None) -> str | None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from automa_dsl.cli import EXIT_OK, CommandError
 from automa_dsl.commands._common import use_color
@@ -28,12 +29,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run)
 
 
-def _hierarchy_at(revision: str, path: str | None) -> tuple[Hierarchy | None, str | None]:
+def _hierarchy_at(
+    top: Path, revision: str, path: str | None
+) -> tuple[Hierarchy | None, str | None]:
     """The hierarchy at `revision:path` (None if absent) and why it could not be read."""
     if path is None:
         return None, None
     try:
-        data = show(revision, path)
+        data = show(revision, path, cwd=top)
     except GitError:
         return None, None  # not there: a root commit, or the file is new
     analysis = analyse_bytes(data, f"{revision}:{path}")
@@ -43,9 +46,9 @@ def _hierarchy_at(revision: str, path: str | None) -> tuple[Hierarchy | None, st
     return analysis.hierarchy, None
 
 
-def _entry(revision: Revision) -> tuple[str, list[Change] | None]:
-    after, after_problem = _hierarchy_at(revision.commit, revision.path)
-    before, before_problem = _hierarchy_at(f"{revision.commit}^", revision.old_path)
+def _entry(top: Path, revision: Revision) -> tuple[str, list[Change] | None]:
+    after, after_problem = _hierarchy_at(top, revision.commit, revision.path)
+    before, before_problem = _hierarchy_at(top, f"{revision.commit}^", revision.old_path)
     problem = after_problem or before_problem
     if problem:
         return problem, None
@@ -68,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     if args.max_count is not None and args.max_count < 1:
         raise CommandError("-n must be at least 1")
     try:
-        history = file_history(args.path)
+        top, history = file_history(args.path)
     except GitError as error:
         raise CommandError(str(error)) from None
     if not history:
@@ -78,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     color = use_color()
     records = []
     for revision in history:
-        summary, changes = _entry(revision)
+        summary, changes = _entry(top, revision)
         if args.json:
             records.append(
                 {
