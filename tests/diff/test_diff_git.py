@@ -211,6 +211,15 @@ def test_automa_log_lists_each_commit_in_one_line(repo: Repo, cli: Callable[...,
     assert " grow: " in lines[1] and "RedLoc -> TopLoc" in lines[1] and "version 1 -> 3" in lines[1]
     assert " reword: no change in meaning" in lines[2]
     assert " stack: new hierarchy stack: 3 inputs, 7 modules" in lines[3]
+    # From anywhere: the repository is the file's, not the current folder's.
+    elsewhere = repo.path.parent / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    far = cli("log", "-n", "2", str(repo.path / "h" / "stack_dist.hier"))
+    assert far.status == 0 and far.out.splitlines() == lines[:2]
+    outside = cli("log", str(elsewhere / "x.hier"))
+    assert outside.status == 2 and "not inside a git repository" in outside.err
+    monkeypatch.chdir(repo.path)
     records = json.loads(cli("log", "--json", "h/stack_dist.hier").out)
     assert [r["subject"] for r in records] == ["rename the file", "grow", "reword", "stack"]
     assert {

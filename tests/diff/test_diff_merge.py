@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
 from automa_dsl import analyse_text, load
 from automa_dsl.merge import merge_texts, with_markers
 from automa_dsl.semantic_diff import diff
-from tests.diff.conftest import BASE, edit
+from tests.diff.conftest import BASE, LIBRARY, Result, edit
 
 AUX = "  module Aux    : vector(2)            <- EE                  ~ field(aux)\n"
 
@@ -192,3 +198,67 @@ def test_merged_meaning_holds_both_sides_changes() -> None:
     base = load(BASE)
     expected = {c for c in diff(base, load(ours))} | {c for c in diff(base, load(theirs))}
     assert set(diff(base, merged)) == expected
+
+
+GROWTH = [("lift", "stack"), ("stack", "stack_dist"), ("sort", "sort_dist"), ("h1", "h3")]
+
+
+@pytest.mark.parametrize(("base_name", "other_name"), GROWTH)
+def test_a_change_on_one_side_only_is_taken_whole(base_name: str, other_name: str) -> None:
+    base = (LIBRARY / f"{base_name}.hier").read_text()
+    other = (LIBRARY / f"{other_name}.hier").read_text()
+    for ours, theirs in ((other, base), (base, other), (other, other)):
+        result = merge_texts(base, ours, theirs)
+        assert result.clean, result.conflicts
+        assert diff(load(result.text), load(other)) == []
+
+
+def test_the_command_writes_ours_and_reports(cli: Callable[..., Result], tmp_path: Path) -> None:
+    paths = {}
+    texts = {
+        "base": BASE,
+        "ours": edit(BASE, "version 2", "version 3"),
+        "theirs": edit(BASE, "version 2", "version 4"),
+    }
+    for name, text in texts.items():
+        paths[name] = tmp_path / name
+        paths[name].write_text(text)
+    args = [str(paths[n]) for n in ("base", "ours", "theirs")]
+    conflict = cli("merge", *args, "p.hier")
+    assert conflict.status == 1
+    assert conflict.err == "automa merge: conflict in p.hier: `version` changed both ways\n"
+    assert "<<<<<<< ours\n  version 3\n=======\n  version 4\n" in paths["ours"].read_text()
+
+    paths["ours"].write_text(edit(BASE, "  module CTRL ", AUX + "  module CTRL "))
+    printed = cli("merge", "--stdout", *args)
+    assert printed.status == 0
+    assert load(printed.out).module("Aux") is not None and load(printed.out).version == 4
+    assert "<<<" not in printed.out
+    assert paths["ours"].read_text() == edit(BASE, "  module CTRL ", AUX + "  module CTRL ")
+
+    report = cli("merge", "--json", *args)
+    assert report.status == 0
+    # The edits are far apart, so git's line merge is clean and means the same: kept as is.
+    assert json.loads(report.out) == {
+        "path": str(paths["ours"]),
+        "clean": True,
+        "method": "text",
+        "conflicts": [],
+    }
+    assert load(paths["ours"].read_text()).version == 4
+
+
+def test_a_version_that_does_not_parse_is_merged_line_by_line(
+    cli: Callable[..., Result], tmp_path: Path
+) -> None:
+    broken = edit(BASE, "version 2", "version two")
+    files = {"base": BASE, "ours": broken, "theirs": edit(BASE, "# the hand", "# the hand!")}
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    result = cli("merge", *(str(tmp_path / n) for n in ("base", "ours", "theirs")))
+    assert result.status == 0
+    assert "ours is not a hierarchy" in result.err and "merged line by line" in result.err
+    merged = (tmp_path / "ours").read_text()
+    assert "version two" in merged and "# the hand!" in merged
+    missing = cli("merge", str(tmp_path / "nope"), str(tmp_path / "ours"), str(tmp_path / "theirs"))
+    assert missing.status == 2 and "BASE" in missing.err and "no such file" in missing.err
