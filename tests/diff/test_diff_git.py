@@ -194,7 +194,9 @@ def test_git_merge_conflict_writes_markers(repo: Repo, cli: Callable[..., Result
     assert "field(robot0_joint_pos)" in text.replace(block, "")
 
 
-def test_automa_log_lists_each_commit_in_one_line(repo: Repo, cli: Callable[..., Result]) -> None:
+def test_automa_log_lists_each_commit_in_one_line(
+    repo: Repo, cli: Callable[..., Result], monkeypatch: pytest.MonkeyPatch
+) -> None:
     repo.write("h/stack.hier", STACK)
     repo.commit("stack")
     repo.write("h/stack.hier", STACK.replace("# Stack", "# Stack, reworded"))
