@@ -22,7 +22,7 @@ import difflib
 import os
 import subprocess
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any, Generic, Literal, TypeVar
 
@@ -507,6 +507,7 @@ class _Layout:
     source_map: SourceMap = field(default_factory=SourceMap)
     end_line: int | None = None
     cursor: int = 1
+    conflicts: list[str] = field(default_factory=list)
 
 
 def _place(
@@ -538,28 +539,62 @@ def _place(
 
 
 def _layout(
-    hierarchy: Hierarchy, result: _Result, side: Side, ours: _Version, theirs: _Version
+    hierarchy: Hierarchy,
+    result: _Result,
+    side: Side,
+    base: _Version,
+    ours: _Version,
+    theirs: _Version,
 ) -> _Layout:
-    """Comments and spans for the merged text: ours', and theirs' for what only theirs has."""
+    """Comments and spans for one merged version, the comments of each unit merged three ways."""
     assert ours.analysis is not None
     layout = _Layout()
-    analyses = {id(v): v.analysis for v in (ours, theirs) if v.analysis is not None}
-    versions = [v for v in (ours, theirs) if id(v) in analyses]
+    analyses = {id(v): v.analysis for v in (base, ours, theirs) if v.analysis is not None}
     units = {key: _units(analysis) for key, analysis in analyses.items()}
 
-    def place(version: _Version, unit: Unit, new_prefix: Unit | None = None) -> int | None:
-        assert version.analysis is not None
-        return _place(layout, version.analysis, units[id(version)], unit, new_prefix)
+    def comments(version: _Version, unit: Unit | None) -> tuple[tuple[str, bool], ...] | None:
+        found = units.get(id(version))
+        if unit is None or found is None or unit not in found[0]:
+            return None
+        return tuple((c.text.strip(), c.own_line) for c in found[1].get(unit, []))
 
-    def origin_of_meta(unit: Unit) -> _Version | None:
-        return next((v for v in versions if unit in analyses[id(v)].source_map.spans), None)
+    def choose(
+        label: str, per_version: Callable[[_Version], Unit | None]
+    ) -> tuple[_Version, Unit] | None:
+        # Comments merge like fields: one side's edit is taken, two different edits conflict.
+        in_ours, in_theirs = per_version(ours), per_version(theirs)
+        if in_ours is None or id(ours) not in units:
+            return (theirs, in_theirs) if in_theirs is not None and id(theirs) in units else None
+        if in_theirs is None or id(theirs) not in units:
+            return ours, in_ours
+        was = comments(base, per_version(base))
+        mine, others = comments(ours, in_ours), comments(theirs, in_theirs)
+        if mine == others or others == was:
+            return ours, in_ours
+        if mine == was:
+            return theirs, in_theirs
+        layout.conflicts.append(f"the comments of {label} changed both ways")
+        return (ours, in_ours) if side == "ours" else (theirs, in_theirs)
 
-    place(ours, ("name",), ("name",))
-    present = {"version": True, "parent": hierarchy.parent is not None, "instruction": True}
-    for keyword, printed in present.items():
-        origin = origin_of_meta((keyword,))
-        if printed and origin is not None:
-            place(origin, (keyword,), (keyword,))
+    def place(
+        label: str, per_version: Callable[[_Version], Unit | None], new_prefix: Unit | None
+    ) -> int | None:
+        chosen = choose(label, per_version)
+        if chosen is None:
+            return None
+        version, unit = chosen
+        analysis = analyses[id(version)]
+        assert analysis is not None
+        return _place(layout, analysis, units[id(version)], unit, new_prefix)
+
+    def meta(unit: Unit) -> Callable[[_Version], Unit | None]:
+        return lambda version: unit
+
+    place("the header", meta(("name",)), ("name",))
+    printed = {"version": True, "parent": hierarchy.parent is not None, "instruction": True}
+    for keyword, shown in printed.items():
+        if shown:
+            place(f"`{keyword}`", meta((keyword,)), (keyword,))
     items = result.items[side]
     counters = {"input": 0, "module": 0}
     for kind in ("input", "module"):
@@ -569,27 +604,29 @@ def _layout(
                 continue
             new_key = (kind, counters[kind])
             counters[kind] += 1
-            origin = next((v for v in versions if key in v.positions), None)
-            if origin is not None:
-                place(origin, origin.positions[key], new_key)
-    if hierarchy.output is not None and (origin := origin_of_meta(("output",))) is not None:
-        place(origin, ("output",), ("output",))
-    if hierarchy.reuse is not None and (origin := origin_of_meta(("reuse",))) is not None:
-        assert origin.analysis is not None
-        opened = place(origin, ("reuse", "open"))
+
+            def item_unit(version: _Version, key: Identity = key) -> Unit | None:
+                return version.positions.get(key)
+
+            place(f"`{view.name}`", item_unit, new_key)
+    if hierarchy.output is not None:
+        place("`output`", meta(("output",)), ("output",))
+    if hierarchy.reuse is not None:
+        opened = place("`reuse from`", meta(("reuse", "open")), None)
         rule_keys = [k for k in result.rule_order if k in result.rules[side]]
         for index, rule_key in enumerate(rule_keys):
-            rule_origin = next((v for v in versions if rule_key in v.rule_positions), None)
-            if rule_origin is not None:
-                place(rule_origin, ("rule", rule_origin.rule_positions[rule_key]), ("rule", index))
-        closed = place(origin, ("reuse", "close"))
-        block = origin.analysis.source_map.spans[("reuse",)]
+
+            def rule_unit(version: _Version, key: RuleKey = rule_key) -> Unit | None:
+                position = version.rule_positions.get(key)
+                return ("rule", position) if position is not None else None
+
+            place(f"the reuse rule for `{_rule_target(rule_key)}`", rule_unit, ("rule", index))
+        closed = place("the end of the reuse block", meta(("reuse", "close")), None)
         if opened is not None and closed is not None:
-            layout.source_map.spans[("reuse",)] = Span(
-                opened, block.column, closed, block.end_column
-            )
-    layout.end_line = place(ours, ("close",))
-    place(ours, ("footer",))
+            # The formatter reads only the lines of the block's span.
+            layout.source_map.spans[("reuse",)] = Span(opened, 1, closed, 2)
+    layout.end_line = place("the end of the hierarchy", meta(("close",)), None)
+    place("the footer", meta(("footer",)), None)
     return layout
 
 
@@ -718,19 +755,13 @@ def merge_texts(base: str, ours: str, theirs: str, marker_size: int = MARKER_SIZ
             reread = analyse_text(textual[0])
             if reread.hierarchy is not None and not diff(reread.hierarchy, merged["ours"]):
                 return MergeResult(textual[0], [], "text")
-        return MergeResult(
-            _text(merged["ours"], _layout(merged["ours"], result, "ours", ours_v, theirs_v)),
-            [],
-            "meaning",
-        )
-    texts = {
-        side: _text(merged[side], _layout(merged[side], result, side, ours_v, theirs_v))
-        for side in SIDES
-    }
+    layouts = {side: _layout(merged[side], result, side, *versions) for side in SIDES}
+    conflicts = list(dict.fromkeys(result.conflicts + layouts["ours"].conflicts))
+    texts = {side: _text(merged[side], layouts[side]) for side in SIDES}
+    if not conflicts:
+        return MergeResult(texts["ours"], [], "meaning")
     return MergeResult(
-        with_markers(texts["ours"], texts["theirs"], marker_size),
-        list(dict.fromkeys(result.conflicts)),
-        "meaning",
+        with_markers(texts["ours"], texts["theirs"], marker_size), conflicts, "meaning"
     )
 
 

@@ -262,3 +262,29 @@ def test_a_version_that_does_not_parse_is_merged_line_by_line(
     assert "version two" in merged and "# the hand!" in merged
     missing = cli("merge", str(tmp_path / "nope"), str(tmp_path / "ours"), str(tmp_path / "theirs"))
     assert missing.status == 2 and "BASE" in missing.err and "no such file" in missing.err
+
+
+def test_a_comment_edited_on_one_side_survives_a_merge_by_meaning() -> None:
+    anchor = "  module CTRL "
+    ours = edit(BASE, anchor, "  module Grip : vector(1) <- EE ~ field(grip)\n" + anchor)
+    theirs = edit(BASE, anchor, "  module Wrist : vector(3) <- EE ~ field(wrist)\n" + anchor)
+    theirs = edit(theirs, "# the hand", "# the end-effector")
+    theirs = edit(theirs, "# a header comment", "# a better header comment")
+    result = merge_texts(BASE, ours, theirs)
+    assert result.clean and result.method == "meaning"
+    assert "# the end-effector" in result.text and "# the hand" not in result.text
+    assert result.text.startswith("# a better header comment\nhierarchy pick {")
+
+
+def test_one_comment_edited_two_ways_is_a_conflict() -> None:
+    anchor = "  module CTRL "
+    ours = edit(BASE, anchor, "  module Grip : vector(1) <- EE ~ field(grip)\n" + anchor)
+    ours = edit(ours, "# the hand", "# our hand")
+    theirs = edit(BASE, anchor, "  module Wrist : vector(3) <- EE ~ field(wrist)\n" + anchor)
+    theirs = edit(theirs, "# the hand", "# their hand")
+    result = merge_texts(BASE, ours, theirs)
+    assert result.conflicts == ["the comments of `EE` changed both ways"]
+    block = result.text[result.text.index("<<<<<<< ours") : result.text.index(">>>>>>> theirs")]
+    assert "# our hand" in block and "# their hand" in block
+    assert "module Grip" in result.text and "module Wrist" in result.text
+    assert "module Grip" not in block and "module Wrist" not in block
