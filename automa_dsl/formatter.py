@@ -189,10 +189,12 @@ def _attach(
             if ending:
                 ending[-1].trailing.append(text)
                 continue
-            containing = [a for a in by_start if a.start_line <= comment.line <= a.end_line]
-            if containing:
-                containing[-1].leading.append(text)
-                continue
+        # A comment inside an item that spans lines goes above the item, which fmt writes
+        # on one line; so it stays between the comments before and after it.
+        containing = [a for a in by_start if a.start_line <= comment.line <= a.end_line]
+        if containing:
+            containing[-1].leading.append(text)
+            continue
         following = next((a for a in by_start if a.start_line > comment.line), None)
         if following is None:
             following = next((a for a in by_start if a.start_line >= comment.line), None)
