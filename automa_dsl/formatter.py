@@ -9,6 +9,7 @@ end the line of.
 
 from __future__ import annotations
 
+import bisect
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -159,11 +160,42 @@ def _anchors(hierarchy: Hierarchy, source_map: SourceMap, end_line: int | None) 
     return anchors
 
 
+class _AnchorIndex:
+    """Anchors in source order, searchable by line in logarithmic time."""
+
+    def __init__(self, anchors: list[_Anchor]) -> None:
+        self.ordered = sorted(anchors, key=lambda a: (a.start_line, a.end_line))
+        self.starts = [a.start_line for a in self.ordered]
+        self.ending: dict[int, _Anchor] = {}
+        for anchor in self.ordered:
+            self.ending[anchor.end_line] = anchor  # the last in source order wins
+        self.reach: list[int] = []  # the furthest end line of any anchor up to each index
+        for anchor in self.ordered:
+            self.reach.append(max(anchor.end_line, self.reach[-1] if self.reach else 0))
+
+    def containing(self, line: int) -> _Anchor | None:
+        """The last anchor (in source order) whose lines include `line`."""
+        index = bisect.bisect_right(self.starts, line) - 1
+        while index >= 0 and self.reach[index] >= line:
+            if self.ordered[index].end_line >= line:
+                return self.ordered[index]
+            index -= 1
+        return None
+
+    def following(self, line: int) -> _Anchor | None:
+        """The first anchor that starts after `line`, else the first that starts on it."""
+        index = bisect.bisect_right(self.starts, line)
+        if index < len(self.ordered):
+            return self.ordered[index]
+        index = bisect.bisect_left(self.starts, line)
+        return self.ordered[index] if index < len(self.ordered) else None
+
+
 def _attach(
     hierarchy: Hierarchy, comments: Sequence[Comment], source_map: SourceMap, end_line: int | None
 ) -> _Attached:
     anchors = _anchors(hierarchy, source_map, end_line)
-    by_start = sorted(anchors, key=lambda a: (a.start_line, a.end_line))
+    index = _AnchorIndex(anchors)
     opening = anchors[0] if anchors and anchors[0].key == "open" else None
     footer: list[str] = []
     last_header_line = 0
@@ -184,20 +216,17 @@ def _attach(
             footer.append(text)
             last_footer_line = comment.line
             continue
-        if not comment.own_line:
-            ending = [a for a in by_start if a.end_line == comment.line]
-            if ending:
-                ending[-1].trailing.append(text)
-                continue
+        ending = index.ending.get(comment.line)
+        if not comment.own_line and ending is not None:
+            ending.trailing.append(text)
+            continue
         # A comment inside an item that spans lines goes above the item, which fmt writes
         # on one line; so it stays between the comments before and after it.
-        containing = [a for a in by_start if a.start_line <= comment.line <= a.end_line]
-        if containing:
-            containing[-1].leading.append(text)
+        containing = index.containing(comment.line)
+        if containing is not None:
+            containing.leading.append(text)
             continue
-        following = next((a for a in by_start if a.start_line > comment.line), None)
-        if following is None:
-            following = next((a for a in by_start if a.start_line >= comment.line), None)
+        following = index.following(comment.line)
         if following is None:
             footer.append(text)
         else:

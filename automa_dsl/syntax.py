@@ -481,13 +481,18 @@ class _HierLexer(Lexer):
                 raise BadCharacter(data, position, line, position - line_start + 1)
             kind = found.lastgroup or ""
             end = found.end()
-            value = found.group()
+            if kind == "WHITESPACE":
+                newlines = data.count("\n", position, end)
+                if newlines:
+                    line += newlines
+                    line_start = data.rfind("\n", position, end) + 1
+                position = end
+                continue
+            # Only whitespace spans lines: comments and strings end at the line's end.
             column = position - line_start + 1
-            token = Token(kind, value, position, line, column, line, column + end - position, end)
-            newlines = value.count("\n")
-            if newlines:
-                line += newlines
-                line_start = position + value.rfind("\n") + 1
+            token = Token(
+                kind, found.group(), position, line, column, line, column + end - position, end
+            )
             position = end
             if kind == "COMMENT":
                 _collect_comment(token)
