@@ -470,9 +470,9 @@ class _HierLexer(Lexer):
     def lex(self, lexer_state: LexerState, parser_state: Any) -> Iterator[Token]:
         match = self.scanner.match
         ignore = self.ignore
-        source = lexer_state.text
-        data: str = getattr(source, "text", source)
-        size: int = getattr(source, "end", len(data))
+        source = lexer_state.text  # a TextSlice over the whole text
+        data: str = source.text
+        size: int = source.end
         counter = lexer_state.line_ctr
         position, line, line_start = counter.char_pos, counter.line, counter.line_start_pos
         while position < size:
