@@ -72,14 +72,16 @@ def read_source(path: str | os.PathLike[str]) -> bytes:
         with open(name, "rb") as handle:
             return handle.read()
     except IsADirectoryError:
-        reason = "is a folder"
+        reason, hint = "is a folder", "name a `.hier` file, or the folder alone to check all in it"
     except FileNotFoundError:
-        reason = "no such file"
+        reason, hint = "no such file", "check the path (a broken link also ends here)"
     except PermissionError:
-        reason = "permission denied"
+        reason, hint = "permission denied", "make the file readable"
     except OSError as error:
-        reason = error.strerror or str(error)
-    raise UnreadableSource([Diagnostic("E000", f"cannot read `{name}`: {reason}", None, file=name)])
+        reason, hint = error.strerror or str(error), None
+    raise UnreadableSource(
+        [Diagnostic("E000", f"cannot read `{name}`: {reason}", None, hint=hint, file=name)]
+    )
 
 
 def analyse_text(text: str, file: str | None = None) -> Analysis:
