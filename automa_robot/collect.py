@@ -305,8 +305,9 @@ def _run_attempts(
         running: set[Future] = set()
         try:
             while have < config.demos:
-                # Keep each worker one episode ahead, never more: overshoot is wasted work.
-                while len(running) < min(config.workers * 2, config.workers + config.demos - have):
+                # Queue one episode ahead per worker, but never more than the demos still
+                # missing: an episode that finishes after the file is full is wasted work.
+                while len(running) < min(config.workers * 2, config.demos - have):
                     running.add(pool.submit(_run_attempt, next(episodes)))
                 done, running = wait(running, return_when=FIRST_COMPLETED)
                 for future in done:

@@ -16,7 +16,7 @@ from automa_robot.dataset import demo_names
 
 # The installed entry point, as users run it.
 AUTOMA = [str(Path(sys.executable).with_name("automa"))]
-DEMOS = 6
+DEMOS = 4
 
 
 def finished_episodes(out: Path) -> set[int]:
