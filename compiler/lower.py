@@ -106,22 +106,7 @@ def lower(hierarchy: Hierarchy | HierarchyGraph, mask_mode: MaskMode = "hard") -
         head for module in h.modules if (head := _head(h, module, input_kinds)) is not None
     )
     targets = tuple(
-        TargetPlan(
-            module=module.name,
-            layer=layer_of[module.name],
-            keys=tuple(i for s, c in source_runs[module.name] for i in range(s, s + c)),
-            focus=tuple(
-                FocusPlan(
-                    source=source.name,
-                    kind="patch" if input_kinds[source.name] == "image" else "tokens",
-                    start=blocks[source.name].start,
-                    count=blocks[source.name].count,
-                )
-                for source in module.sources
-                if source.focus == "label" and source.name in input_kinds
-            ),
-        )
-        for module in h.modules
+        _target(module, layer_of, blocks, input_kinds, source_runs) for module in h.modules
     )
     text = h.canonical_text()
     return Plan(
@@ -146,7 +131,43 @@ def lower(hierarchy: Hierarchy | HierarchyGraph, mask_mode: MaskMode = "hard") -
         targets=targets,
         losses=LossPlan(hierarchy=mask_mode != "none"),
         output=h.output,
+        instruction=h.instruction,
         canonical_text=text,
+    )
+
+
+def _target(
+    module: Module,
+    layer_of: Mapping[str, int],
+    blocks: Mapping[str, TokenBlock],
+    input_kinds: Mapping[str, str],
+    source_runs: Mapping[str, tuple[tuple[int, int], ...]],
+) -> TargetPlan:
+    """Eq. 1's target: the allowed keys, narrowed to the focused sources where there are any.
+
+    A focus names where the module must look (the labelled patch, the label's tokens);
+    the other sources stay readable but are not what the attention is pulled onto.
+    """
+    focus = tuple(
+        FocusPlan(
+            source=source.name,
+            kind="patch" if input_kinds[source.name] == "image" else "tokens",
+            start=blocks[source.name].start,
+            count=blocks[source.name].count,
+        )
+        for source in module.sources
+        if source.focus == "label" and source.name in input_kinds
+    )
+    runs = (
+        tuple((f.start, f.count) for f in sorted(focus, key=lambda f: f.start))
+        if focus
+        else source_runs[module.name]
+    )
+    return TargetPlan(
+        module=module.name,
+        layer=layer_of[module.name],
+        keys=tuple(index for start, count in runs for index in range(start, start + count)),
+        focus=focus,
     )
 
 
@@ -188,6 +209,7 @@ def _head(h: Hierarchy, module: Module, input_kinds: Mapping[str, str]) -> HeadP
         dim=dim,
         loss=DEFAULT_LOSS[head_type],
         label=format_label(module.label) if module.label is not None else None,
+        supervision=module.label,
         classes=classes,
         horizon=horizon,
         scale=scale,

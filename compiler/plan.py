@@ -13,7 +13,7 @@ from typing import Any, Final, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from automa_dsl.model import InputType, ModuleType
+from automa_dsl.model import InputType, Label, ModuleType
 
 PLAN_FORMAT: Final = "automa-plan/1"
 
@@ -125,6 +125,9 @@ class HeadPlan(_Frozen):
     dim: int = Field(ge=1)
     loss: LossKind
     label: str | None = Field(description="the label in `.hier` form, e.g. `slot(object)`")
+    supervision: Label | None = Field(
+        default=None, description="the label as a typed record: where l_n of Eq. 2 comes from"
+    )
     classes: tuple[str, ...] = ()
     horizon: int = 1
     scale: tuple[int, int] | None = Field(
@@ -143,7 +146,12 @@ class FocusPlan(_Frozen):
 
 
 class TargetPlan(_Frozen):
-    """The keys Eq. 1 pulls a module's attention onto, at its own layer."""
+    """The keys Eq. 1 pulls a module's attention onto, at its own layer.
+
+    `keys` are the module's allowed keys, or only its focused sources' tokens when it
+    has a focus; each focused source narrows further, per sample, to the labelled
+    patch or the label's tokens.
+    """
 
     module: str
     layer: int = Field(ge=1)
@@ -174,6 +182,7 @@ class Plan(_Frozen):
     targets: tuple[TargetPlan, ...]
     losses: LossPlan
     output: str
+    instruction: str
     canonical_text: str
 
     @property

@@ -71,12 +71,14 @@ def test_stack_dist_tokens_by_hand() -> None:
     ]
     top_loc = plan.target("TopLoc")
     assert top_loc.layer == 2
-    assert list(top_loc.keys) == list(range(16, 80)) + [82]  # the image and the Top slot
+    # A focus narrows the target to the focused source: the image, not the Top slot.
+    assert list(top_loc.keys) == list(range(16, 80))
+    assert plan.layers[1].allowed_tokens(3) == list(range(16, 80)) + [82]
     assert [(f.source, f.kind, f.start, f.count) for f in top_loc.focus] == [
         ("Image", "patch", 16, 64)
     ]
     assert [(f.source, f.kind) for f in plan.target("Top").focus] == [("Lang", "tokens")]
-    assert plan.target("CTRL").keys == (81, 84, 85, 86)
+    assert plan.target("CTRL").keys == (81, 84, 85, 86)  # no focus: every source's token
     heads = {h.module: (h.type, h.dim, h.loss, h.label) for h in plan.heads}
     assert heads["Top"] == ("category", 4, "cross_entropy", "slot(top)")
     assert heads["TopLoc"] == ("point2d", 2, "l1", "detect(Top)")
