@@ -81,15 +81,20 @@ def _lark_reference() -> Callable[[str], object]:
     return parser.parse
 
 
-def measure(run: Callable[[], object], repeats: int) -> list[float]:
-    """Wall times in milliseconds, after one warm-up run."""
+def measure(run: Callable[[], object], repeats: int) -> tuple[list[float], list[float]]:
+    """Wall and CPU times in milliseconds, after one warm-up run.
+
+    On a shared machine the wall time includes waiting for a core; the CPU time of this
+    process does not, so it is the better estimate of the speed on an idle machine.
+    """
     run()
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         run()
-        times.append((time.perf_counter() - start) * 1000)
-    return times
+        wall.append((time.perf_counter() - start) * 1000)
+        cpu.append((time.process_time() - start_cpu) * 1000)
+    return wall, cpu
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -122,16 +127,22 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.modules} modules, {len(text):,} bytes, {text.count(chr(10)):,} lines; "
         f"{args.repeats} repeats after a warm-up"
     )
-    print(f"{'stage':<42} {'min ms':>8} {'median ms':>10} {'max ms':>8}")
+    print(
+        f"{'stage (ms per file)':<42} {'wall min':>9} {'median':>8} {'max':>8} {'CPU median':>11}"
+    )
     for name, run in stages:
-        times = measure(run, args.repeats)
+        wall, cpu = measure(run, args.repeats)
         results[name] = {
-            "min_ms": round(min(times), 1),
-            "median_ms": round(statistics.median(times), 1),
-            "max_ms": round(max(times), 1),
+            "min_ms": round(min(wall), 1),
+            "median_ms": round(statistics.median(wall), 1),
+            "max_ms": round(max(wall), 1),
+            "cpu_median_ms": round(statistics.median(cpu), 1),
         }
         row = results[name]
-        print(f"{name:<42} {row['min_ms']:>8} {row['median_ms']:>10} {row['max_ms']:>8}")
+        print(
+            f"{name:<42} {row['min_ms']:>9} {row['median_ms']:>8} {row['max_ms']:>8} "
+            f"{row['cpu_median_ms']:>11}"
+        )
     ratio = results["reference: lark lexer + lark tree only"]["median_ms"] / max(
         results["parse: text -> syntax tree"]["median_ms"], 1e-9
     )
