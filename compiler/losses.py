@@ -148,7 +148,7 @@ def compute_losses(
     hierarchy_weight, subtask_weight, action_weight = (
         config.weights_at(step) if step is not None else config.weights_at(1 << 62)
     )
-    zero = output.slots.sum() * 0.0
+    zero = output.slots.new_zeros(())
     hierarchy = zero
     if plan.losses.hierarchy and hierarchy_weight > 0:
         hierarchy = hierarchy_loss(output.attention, attention_targets(plan, batch, output))
@@ -167,8 +167,18 @@ def compute_losses(
             action = loss
         else:
             subtask[head.module] = loss
-    subtask_total = torch.stack(list(subtask.values())).sum() if subtask else zero
-    total = hierarchy_weight * hierarchy + subtask_weight * subtask_total + action_weight * action
+    # A term whose weight is 0 stays out of the graph: its parameters get no gradient
+    # at all, so the optimiser leaves them alone (no weight decay either).
+    weighted = [
+        weight * term
+        for weight, term in (
+            (hierarchy_weight, hierarchy),
+            (subtask_weight, torch.stack(list(subtask.values())).sum() if subtask else zero),
+            (action_weight, action),
+        )
+        if weight > 0 and term.requires_grad
+    ]
+    total = torch.stack(weighted).sum() if weighted else zero
     return LossTerms(total, hierarchy, subtask, action)
 
 

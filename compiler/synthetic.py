@@ -116,3 +116,89 @@ def target_pixels(demos: Demos) -> np.ndarray:
     assert demos.actions is not None
     size = next(iter(demos.observations.values())).shape[-1]
     return action_pixels(demos.actions, size)
+
+
+@dataclass(frozen=True)
+class SyntheticRun:
+    """One training run on the synthetic task: a fixed small training set, held-out layouts."""
+
+    mask_mode: str = "hard"
+    hierarchy_loss: bool = True  # L_h (only where the mask mode trains it)
+    subtask_loss: bool = True  # L_sub
+    train_size: int = 512
+    test_size: int = 512
+    steps: int = 300
+    batch_size: int = 32
+    learning_rate: float = 1e-3
+    width: int = 64
+    heads: int = 4
+    seed: int = 0
+    threads: int | None = 1
+    task: SyntheticConfig = SyntheticConfig()
+
+
+def train_and_evaluate(run: SyntheticRun, hierarchy_path: str | None = None) -> dict[str, float]:
+    """Train on `run.train_size` fixed samples, evaluate on unseen layouts; metrics by name.
+
+    `action_px` is the action's error in pixels (the target's centre), `action_within_3px`
+    the share within 3 pixels; the per-head metrics are those of `training.evaluate`.
+    """
+    import time
+    from pathlib import Path
+
+    import torch
+
+    from automa_dsl.loader import load
+    from compiler.batch import make_batch
+    from compiler.config import LossConfig, ModelConfig, TrainConfig
+    from compiler.lower import lower
+    from compiler.model import build_model
+    from compiler.training import Trainer, evaluate, fixed_set_batches
+
+    path = hierarchy_path or str(
+        Path(__file__).resolve().parents[1] / "hierarchies" / "synthetic.hier"
+    )
+    plan = lower(load(path), run.mask_mode)  # type: ignore[arg-type]
+    model = build_model(
+        plan,
+        ModelConfig(
+            width=run.width,
+            heads=run.heads,
+            text_encoder="learned",
+            text_buckets=256,
+            seed=run.seed,
+        ),
+    )
+    # Training and test layouts come from different seeds: the test layouts are unseen.
+    train = generate(run.train_size, seed=10_000 + run.seed, config=run.task)
+    test = generate(run.test_size, seed=20_000 + run.seed, config=run.task)
+    losses = LossConfig(
+        hierarchy_weight=1.0 if run.hierarchy_loss else 0.0,
+        subtask_weight=1.0 if run.subtask_loss else 0.0,
+    )
+    config = TrainConfig(
+        steps=run.steps,
+        batch_size=run.batch_size,
+        learning_rate=run.learning_rate,
+        seed=run.seed,
+        threads=run.threads,
+        loss=losses,
+    )
+    previous_threads = torch.get_num_threads()
+    start = time.perf_counter()
+    try:
+        trainer = Trainer(model, config)
+        trainer.fit(fixed_set_batches(model, train, run.batch_size, run.seed))
+        metrics = evaluate(model, test)
+        with torch.no_grad():
+            batch = make_batch(plan, test, list(range(len(test))))
+            predicted = model(batch.inputs).predictions[plan.output].numpy()
+    finally:
+        torch.set_num_threads(previous_threads)
+    error = np.linalg.norm(
+        action_pixels(predicted, run.task.image_size) - target_pixels(test), axis=1
+    )
+    metrics["action_px"] = float(error.mean())
+    metrics["action_within_3px"] = float((error <= 3.0).mean())
+    metrics["seconds"] = time.perf_counter() - start
+    return metrics
