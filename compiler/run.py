@@ -21,6 +21,7 @@ from typing import IO, Any
 
 from automa_dsl.files import atomic_write_text
 from automa_dsl.model import Hierarchy
+from compiler.batch import make_batch
 from compiler.checkpoint import (
     Checkpoint,
     CheckpointError,
@@ -130,6 +131,7 @@ def train_run(
     held_out = source.held_out()
     info = source.info()
     batches = fixed_set_batches(model, training, config.batch_size, config.seed)
+    make_batch(model.plan, training, [0])  # data that does not fit fails before anything is written
     out = options.out
     log: IO[str] | None = None
     if out is not None:
