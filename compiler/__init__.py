@@ -22,7 +22,11 @@ _LAZY = {
     "PlanModel": "compiler.model",
     "compute_losses": "compiler.losses",
     "Batch": "compiler.batch",
+    "Demos": "compiler.batch",
+    "make_batch": "compiler.batch",
     "Trainer": "compiler.training",
+    "evaluate": "compiler.training",
+    "fixed_set_batches": "compiler.training",
 }
 
 

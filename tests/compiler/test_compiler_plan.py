@@ -202,3 +202,14 @@ def test_compile_does_not_import_torch() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     )
     assert result.stdout.strip() == "False"
+
+
+def test_the_package_exports_the_model_api_lazily() -> None:
+    code = (
+        "import sys, compiler\n"
+        "print('torch' in sys.modules)\n"
+        "from compiler import build_model, ModelConfig, Trainer, compute_losses, make_batch\n"
+        "print('torch' in sys.modules)\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.split() == ["False", "True"]
