@@ -7,15 +7,15 @@ import json
 import unicodedata
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 Severity = Literal["error", "warning"]
 
 
-@dataclass(frozen=True)
-class Span:
+class Span(NamedTuple):
     """A region of source text; lines and columns count from 1, columns in characters."""
 
+    # A named tuple: a parse makes one per token, and a tuple is the cheapest to make.
     line: int
     column: int
     end_line: int

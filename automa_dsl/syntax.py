@@ -9,7 +9,7 @@ from contextvars import ContextVar
 from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import resources
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 from lark import Lark, Token, Transformer
 from lark.common import LexerConf
@@ -65,8 +65,7 @@ _ITEM_LINE = re.compile(r"^\s*(?:" + "|".join(ITEM_KEYWORDS) + r")\b")
 # --- the syntax tree -------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Word:
+class Word(NamedTuple):
     """A name or keyword as written, with its place."""
 
     value: str
@@ -348,8 +347,9 @@ class _ToTree(Transformer[Token, Document]):
 
     def module(self, children: list[Any]) -> ItemNode:
         keyword, name, _colon, module_type, *rest = children
-        last = children[-1][-1] if isinstance(children[-1], tuple) else children[-1]
-        sources = next((c for c in rest if isinstance(c, tuple)), None)
+        # The sources are a plain tuple (a Word is a named tuple, so compare the type exactly).
+        last = children[-1][-1] if type(children[-1]) is tuple else children[-1]
+        sources = next((c for c in rest if type(c) is tuple), None)
         label = next((c for c in rest if isinstance(c, LabelNode)), None)
         doc = next((c for c in rest if isinstance(c, Word)), None)
         sources_span = _spanning(sources[0], sources[-1]) if sources else None
