@@ -310,10 +310,9 @@ class _ToTree(Transformer[Token, Document]):
 
     def start(self, children: list[Any]) -> Document:
         items = tuple(child for child in children if isinstance(child, ItemNode))
-        return Document(children[1], items, _spanning(children[0], children[-1]), children[-1].line)
-
-    def name(self, children: list[Any]) -> Word:
-        return _word(children[0])
+        return Document(
+            _word(children[1]), items, _spanning(children[0], children[-1]), children[-1].line
+        )
 
     def version(self, children: list[Any]) -> ItemNode:
         keyword, number = children
@@ -321,11 +320,11 @@ class _ToTree(Transformer[Token, Document]):
 
     def parent(self, children: list[Any]) -> ItemNode:
         keyword, name = children
-        return ItemNode(_word(keyword), _spanning(keyword, name), name=name)
+        return ItemNode(_word(keyword), _spanning(keyword, name), name=_word(name))
 
     def output(self, children: list[Any]) -> ItemNode:
         keyword, name = children
-        return ItemNode(_word(keyword), _spanning(keyword, name), name=name)
+        return ItemNode(_word(keyword), _spanning(keyword, name), name=_word(name))
 
     def instruction(self, children: list[Any]) -> ItemNode:
         keyword, text = children
@@ -340,7 +339,7 @@ class _ToTree(Transformer[Token, Document]):
         return ItemNode(
             _word(keyword),
             _spanning(keyword, children[-1]),
-            name=name,
+            name=_word(name),
             type=input_type,
             doc=doc,
         )
@@ -356,7 +355,7 @@ class _ToTree(Transformer[Token, Document]):
         return ItemNode(
             _word(keyword),
             _spanning(keyword, last),
-            name=name,
+            name=_word(name),
             type=module_type,
             sources=sources,
             sources_span=sources_span,
@@ -367,7 +366,10 @@ class _ToTree(Transformer[Token, Document]):
     def reuse(self, children: list[Any]) -> ItemNode:
         rules = tuple(c for c in children if isinstance(c, ReuseRuleNode))
         return ItemNode(
-            _word(children[0]), _spanning(children[0], children[-1]), name=children[2], rules=rules
+            _word(children[0]),
+            _spanning(children[0], children[-1]),
+            name=_word(children[2]),
+            rules=rules,
         )
 
     def type(self, children: list[Any]) -> TypeNode:
@@ -395,7 +397,7 @@ class _ToTree(Transformer[Token, Document]):
         return tuple(c for c in children if isinstance(c, SourceNode))
 
     def source(self, children: list[Any]) -> SourceNode:
-        name = children[0]
+        name = _word(children[0])
         focus = children[1] if len(children) > 1 else None
         return SourceNode(name, focus, _spanning(name, focus or name))
 
@@ -421,11 +423,11 @@ class _ToTree(Transformer[Token, Document]):
 
     def rename_rule(self, children: list[Any]) -> ReuseRuleNode:
         old, _arrow, new, mode = children
-        return ReuseRuleNode(old, new, mode, _spanning(old, mode))
+        return ReuseRuleNode(_word(old), _word(new), mode, _spanning(old, mode))
 
     def name_rule(self, children: list[Any]) -> ReuseRuleNode:
         name, mode = children
-        return ReuseRuleNode(name, None, mode, _spanning(name, mode))
+        return ReuseRuleNode(_word(name), None, mode, _spanning(name, mode))
 
     def default_rule(self, children: list[Any]) -> ReuseRuleNode:
         star, mode = children
