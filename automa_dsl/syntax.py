@@ -589,13 +589,14 @@ def _syntax_diagnostic(error: UnexpectedInput | BadCharacter, collector: _Collec
                 span,
                 hint='close the string with `"` on the same line (strings are one line)',
             )
-        return Diagnostic(
-            "E001",
-            f"unexpected character `{printable(char)}`",
-            span,
-            hint=_CHARACTER_HINTS.get(char)
-            or ("names use ASCII letters, digits and `_`" if char.isalpha() else None),
-        )
+        following = text[error.position + 1 : error.position + 2]
+        if char in "+-" and following.isdigit():
+            hint: str | None = "numbers have no sign; write the number alone"
+        elif char.isalpha():
+            hint = "names use ASCII letters, digits and `_`"
+        else:
+            hint = _CHARACTER_HINTS.get(char)
+        return Diagnostic("E001", f"unexpected character `{printable(char)}`", span, hint=hint)
     if isinstance(error, UnexpectedToken):
         token = error.token
         expected = set(error.accepts or error.expected)
