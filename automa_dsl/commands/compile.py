@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from pathlib import Path
 
 from automa_dsl.cli import EXIT_FAILED, EXIT_OK, CommandError
 from automa_dsl.commands._common import use_color
@@ -40,6 +42,10 @@ def run(args: argparse.Namespace) -> int:
     from automa_dsl.checker import analyse
     from compiler.lower import LoweringError, lower
 
+    if os.path.isdir(args.path):
+        example = next(iter(sorted(Path(args.path).glob("*.hier"))), None)
+        hint = f", e.g. `automa compile {example}`" if example else ""
+        raise CommandError(f"`{args.path}` is a folder; compile one .hier file{hint}")
     try:
         analysis = analyse_path(args.path)
     except UnreadableSource as error:

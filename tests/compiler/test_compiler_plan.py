@@ -188,6 +188,8 @@ def test_compile_rejects_invalid_and_missing_files(
     assert main(["compile", str(tmp_path / "missing.hier")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no such file" in err[0]
+    assert main(["compile", str(tmp_path)]) == 2
+    assert "is a folder; compile one .hier file" in capsys.readouterr().err
 
 
 def test_compile_does_not_import_torch() -> None:
