@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
             unreadable = True
             diagnostics.extend(error.diagnostics)
             if not args.json:
-                print(f"{path}: error: {error.diagnostics[0].message}", file=sys.stderr)
+                print(render_all(error.diagnostics, None, use_color(sys.stderr)), file=sys.stderr)
             continue
         diagnostics.extend(analysis.diagnostics)
         if analysis.ok and analysis.hierarchy is not None:
