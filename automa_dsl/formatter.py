@@ -399,12 +399,13 @@ def format_hierarchy(
 
 def format_text(text: str, file: str | None = None) -> str:
     """Format `.hier` text, keeping every comment; raise HierError if it does not parse."""
-    from automa_dsl.loader import analyse_text
+    from automa_dsl.loader import analyse_text, paused_gc
 
     analysis = analyse_text(text, file)
     syntax_errors = [d for d in analysis.diagnostics if d.code in ("E000", "E001")]
     if analysis.hierarchy is None or analysis.document is None or syntax_errors:
         raise HierError(syntax_errors or analysis.errors, text)
-    return format_hierarchy(
-        analysis.hierarchy, analysis.comments, analysis.source_map, analysis.document.end_line
-    )
+    with paused_gc():
+        return format_hierarchy(
+            analysis.hierarchy, analysis.comments, analysis.source_map, analysis.document.end_line
+        )

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import gc
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -84,8 +87,30 @@ def read_source(path: str | os.PathLike[str]) -> bytes:
     )
 
 
+@contextmanager
+def paused_gc() -> Iterator[None]:
+    """Pause the cyclic garbage collector while a text is parsed, typed and checked.
+
+    Parsing makes tens of thousands of small objects and no reference cycles; without the
+    pause, collections scan them again and again (about an eighth of the time on a large
+    file). The collector runs again, as before, when the block ends.
+    """
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
 def analyse_text(text: str, file: str | None = None) -> Analysis:
     """Parse, type and check a source text; collect every diagnostic instead of raising."""
+    with paused_gc():
+        return _analyse_text(text, file)
+
+
+def _analyse_text(text: str, file: str | None) -> Analysis:
     parsed = parse(text)
     if parsed.document is None:
         return Analysis(
