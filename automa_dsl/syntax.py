@@ -456,6 +456,9 @@ class _HierLexer(Lexer):
     """
 
     def __init__(self, lexer_conf: LexerConf) -> None:
+        # `lex` skips whitespace and hands comments to the collector by name.
+        if set(lexer_conf.ignore) != {"WHITESPACE", "COMMENT"}:
+            raise ValueError("hier.lark must ignore exactly WHITESPACE and COMMENT")
         # Patterns first (NAME excludes the keywords itself), then literals, longest first.
         terminals = sorted(
             lexer_conf.terminals,
@@ -464,24 +467,23 @@ class _HierLexer(Lexer):
         self.scanner = re.compile(
             "|".join(f"(?P<{t.name}>{t.pattern.to_regexp()})" for t in terminals)
         )
-        self.ignore = frozenset(lexer_conf.ignore)
 
     # lark hands over its lexer state, so that parsing can resume after an E103 rename.
     __future_interface__ = 2
 
     def lex(self, lexer_state: LexerState, parser_state: Any) -> Iterator[Token]:
         match = self.scanner.match
-        ignore = self.ignore
         source = lexer_state.text  # a TextSlice over the whole text
         data: str = source.text
         size: int = source.end
         counter = lexer_state.line_ctr
+        # Resume where the state says (after an E103 rename, see `_resume_after`).
         position, line, line_start = counter.char_pos, counter.line, counter.line_start_pos
         while position < size:
             found = match(data, position)
             if found is None:
                 raise BadCharacter(data, position, line, position - line_start + 1)
-            kind = found.lastgroup or ""
+            kind = found.lastgroup
             end = found.end()
             if kind == "WHITESPACE":
                 newlines = data.count("\n", position, end)
@@ -498,12 +500,19 @@ class _HierLexer(Lexer):
             position = end
             if kind == "COMMENT":
                 _collect_comment(token)
-            elif kind not in ignore:
-                counter.char_pos, counter.line, counter.line_start_pos = position, line, line_start
-                counter.column = position - line_start + 1
-                lexer_state.last_token = token
+            else:
                 yield token
-        counter.char_pos, counter.line, counter.line_start_pos = position, line, line_start
+
+
+def _resume_after(lexer_state: LexerState, token: Token) -> None:
+    """Point lark's lexer state just past `token`, where the next `lex` call starts."""
+    counter = lexer_state.line_ctr
+    end = token.end_pos or 0
+    counter.char_pos = end
+    counter.line = token.end_line or 1
+    counter.column = token.end_column or 1
+    counter.line_start_pos = end - counter.column + 1
+    lexer_state.last_token = token
 
 
 @lru_cache(maxsize=1)
@@ -714,6 +723,7 @@ def _parse_once(text: str) -> _Attempt:
                 )
             )
             error.interactive_parser.feed_token(Token.new_borrow_pos("NAME", str(token), token))
+            _resume_after(error.interactive_parser.lexer_thread.state, token)
             return True
         raise error
 
