@@ -483,7 +483,7 @@ class _HierLexer(Lexer):
             found = match(data, position)
             if found is None:
                 raise BadCharacter(data, position, line, position - line_start + 1)
-            kind = found.lastgroup
+            kind = found.lastgroup or ""
             end = found.end()
             if kind == "WHITESPACE":
                 newlines = data.count("\n", position, end)
@@ -723,7 +723,9 @@ def _parse_once(text: str) -> _Attempt:
                 )
             )
             error.interactive_parser.feed_token(Token.new_borrow_pos("NAME", str(token), token))
-            _resume_after(error.interactive_parser.lexer_thread.state, token)
+            lexer_state = error.interactive_parser.lexer_thread.state
+            if lexer_state is not None:
+                _resume_after(lexer_state, token)
             return True
         raise error
 
