@@ -60,17 +60,21 @@ def main() -> None:
     for task in args.tasks:
         default = measure(task, fast=False, episodes=args.episodes, image=args.image)
         fast = measure(task, fast=True, episodes=args.episodes, image=args.image)
-        rows.append({
-            "task": task,
-            "default_steps_per_s": round(default["steps_per_s"], 2),
-            "fast_steps_per_s": round(fast["steps_per_s"], 2),
-            "ratio": round(fast["steps_per_s"] / default["steps_per_s"], 2),
-            "steps": {"default": default["steps"], "fast": fast["steps"]},
-        })
+        rows.append(
+            {
+                "task": task,
+                "default_steps_per_s": round(default["steps_per_s"], 2),
+                "fast_steps_per_s": round(fast["steps_per_s"], 2),
+                "ratio": round(fast["steps_per_s"] / default["steps_per_s"], 2),
+                "steps": {"default": default["steps"], "fast": fast["steps"]},
+            }
+        )
     print(f"{'task':<12}{'default steps/s':>17}{'fast steps/s':>14}{'ratio':>8}")
     for row in rows:
-        print(f"{row['task']:<12}{row['default_steps_per_s']:>17.1f}"
-              f"{row['fast_steps_per_s']:>14.1f}{row['ratio']:>7.2f}x")
+        print(
+            f"{row['task']:<12}{row['default_steps_per_s']:>17.1f}"
+            f"{row['fast_steps_per_s']:>14.1f}{row['ratio']:>7.2f}x"
+        )
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "image": args.image,
