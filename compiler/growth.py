@@ -17,7 +17,9 @@ pixels) of its target. The hierarchies are `hierarchies/synthetic_lift.hier`,
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -26,6 +28,7 @@ from compiler.batch import Demos
 from compiler.synthetic import BACKGROUND, PALETTE, SyntheticConfig
 
 if TYPE_CHECKING:
+    from automa_dsl.model import Hierarchy
     from compiler.model import PlanModel
 
 
@@ -143,3 +146,163 @@ def action_success(
             error_sum += float(error.sum())
             points += error.numel()
     return {"success": hits / len(demos), "action_px": error_sum / max(points, 1)}
+
+
+# --- the growth experiment ---------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class GrowthConfig:
+    """One growth experiment: the accuracy to reach, the step budgets and the (small) model."""
+
+    threshold: float = 0.9  # share of held-out samples whose action is within `tolerance`
+    tolerance: float = 3.0  # pixels
+    max_steps: int = 1200  # the cap, and the length of every run's learning-rate schedule
+    parent_steps: int = 500  # a stage that the next one grows from trains this long
+    ablation_steps: int = 600  # cap of the runs with the image encoder frozen
+    ablation: bool = True
+    eval_every: int = 25
+    train_size: int = 2000  # a fixed, small training set per stage
+    held_out: int = 256
+    data_seed: int = 0
+    seed: int = 0  # batch order; the model's initialisation seed is ModelConfig's (0)
+    width: int = 64
+    heads: int = 4
+    batch_size: int = 32
+    learning_rate: float = 1e-3
+    threads: int = 1
+
+
+@dataclass
+class StageResult:
+    """One training run of one stage: from scratch, or grown from the previous stage."""
+
+    stage: str
+    start: str  # "scratch" or the parent stage's name
+    variant: str  # "file rules", or "Image freeze" for the ablation
+    steps_to_threshold: int | None
+    steps: int
+    seconds: float
+    metrics: dict[str, float]
+    curve: list[tuple[int, float, float]]  # (step, success, mean action error in px)
+    reuse: dict[str, int] | None
+
+
+@dataclass(frozen=True)
+class _Planned:
+    stage: str
+    parent: str | None  # the stage it grows from; None: from scratch
+    freeze_image: bool  # the ablation: `Image freeze` in place of the file's Image rule
+    budget: bool  # train the full parent budget (the next stage grows from it)
+    cap: int
+
+
+def growth_runs(config: GrowthConfig) -> list[_Planned]:
+    """The runs in order: each stage from scratch, grown, and grown with the image frozen."""
+    runs = [_Planned("lift", None, False, True, config.parent_steps)]
+    for parent, stage in zip(GROWTH_CHAIN, GROWTH_CHAIN[1:], strict=False):
+        last = stage == GROWTH_CHAIN[-1]
+        runs.append(_Planned(stage, None, False, False, config.max_steps))
+        cap = config.max_steps if last else config.parent_steps
+        runs.append(_Planned(stage, parent, False, not last, cap))
+        if config.ablation:
+            runs.append(_Planned(stage, parent, True, False, config.ablation_steps))
+    return runs
+
+
+def with_image_frozen(hierarchy: Hierarchy) -> Hierarchy:
+    """The hierarchy with its reuse rule for `Image` replaced by `Image freeze`."""
+    from automa_dsl.model import Reuse, ReuseRule
+
+    assert hierarchy.reuse is not None
+    rules = [rule for rule in hierarchy.reuse.rules if rule.target != "Image"]
+    rules.append(ReuseRule(old="Image", mode="freeze"))
+    reuse = Reuse(parent=hierarchy.reuse.parent, rules=tuple(rules))
+    return hierarchy.model_copy(update={"reuse": reuse})
+
+
+def run_growth(
+    config: GrowthConfig,
+    hierarchies: Path,
+    workdir: Path,
+    report: Callable[[str], None] = print,
+) -> list[StageResult]:
+    """Train lift, grow it to stack, grow that to stack_dist; each child also from scratch."""
+    from automa_dsl import load
+    from compiler.config import ModelConfig, TrainConfig
+    from compiler.run import RunOptions, train_run
+    from compiler.sources import SyntheticSource
+
+    model = ModelConfig(width=config.width, heads=config.heads, text_encoder="learned")
+    # One schedule length for every run, so that a run's learning rate at step k
+    # does not depend on when it stops.
+    train = TrainConfig(
+        steps=config.max_steps,
+        batch_size=config.batch_size,
+        learning_rate=config.learning_rate,
+        seed=config.seed,
+        threads=config.threads,
+    )
+    chain: dict[str, Path] = {}  # stage -> the checkpoint the next stage grows from
+    results: list[StageResult] = []
+    for planned in growth_runs(config):
+        hierarchy = load(hierarchies / f"synthetic_{planned.stage}.hier")
+        if planned.freeze_image:
+            hierarchy = with_image_frozen(hierarchy)
+        source = SyntheticSource(
+            planned.stage,
+            config.train_size,
+            config.held_out,
+            config.data_seed,
+            tolerance=config.tolerance,
+        )
+        reached: list[int] = []
+
+        def stop(
+            step: int, metrics: dict[str, float], run: _Planned = planned, hit: list[int] = reached
+        ) -> bool:
+            if metrics["success"] >= config.threshold and not hit:
+                hit.append(step)
+            return step >= run.cap or (bool(hit) and not run.budget)
+
+        start = planned.parent or "scratch"
+        variant = "Image freeze" if planned.freeze_image else "file rules"
+        name = f"{planned.stage}-from-{start}" + ("-image-frozen" if planned.freeze_image else "")
+        run = train_run(
+            hierarchy,
+            source,
+            RunOptions(
+                model=model,
+                train=train,
+                init_from=chain[planned.parent] if planned.parent else None,
+                out=workdir / name,
+                eval_every=config.eval_every,
+                save_every=0,
+                progress=False,
+            ),
+            stop=stop,
+        )
+        if planned.budget and run.checkpoint is not None:
+            chain[planned.stage] = run.checkpoint
+        result = StageResult(
+            stage=planned.stage,
+            start=start,
+            variant=variant,
+            steps_to_threshold=reached[0] if reached else None,
+            steps=run.steps,
+            seconds=run.seconds,
+            metrics=run.metrics,
+            curve=[
+                (int(e["step"]), round(e["success"], 4), round(e["action_px"], 3))
+                for e in run.evaluations
+            ],
+            reuse=run.reuse.counts() if run.reuse is not None else None,
+        )
+        results.append(result)
+        report(
+            f"{planned.stage:<10} from {start:<7} {variant:<12} threshold at "
+            f"{result.steps_to_threshold or 'never':<5} after {run.steps:>4} steps: "
+            f"success {run.metrics['success']:.3f}, {run.metrics['action_px']:.2f} px, "
+            f"{run.seconds:.0f} s"
+        )
+    return results

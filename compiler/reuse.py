@@ -37,6 +37,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from automa_dsl.diagnostics import did_you_mean
 from automa_dsl.formatter import format_label, format_type
 from automa_dsl.model import DetectLabel, Hierarchy, Input, Module, ReuseMode, ReuseRule
+from automa_dsl.semantic_diff import spell_rule
 
 if TYPE_CHECKING:
     import torch
@@ -215,7 +216,7 @@ def plan_reuse(
                     kind=kind,
                     name=name,
                     unit=unit,
-                    reason=_drop_reason(kind, name, child, child_items),
+                    reason=_drop_reason(kind, name, child, child_items, explicit),
                     parameters=tuple(names),
                 )
             )
@@ -230,13 +231,6 @@ def plan_reuse(
         dropped=tuple(dropped),
         unused=tuple(unused),
     )
-
-
-def spell_rule(rule: ReuseRule) -> str:
-    """A rule as written in the file: `Object -> Top finetune`, `Image freeze`, `* freeze`."""
-    if rule.new is not None:
-        return f"{rule.old} -> {rule.new} {rule.mode}"
-    return f"{rule.old} {rule.mode}"
 
 
 _Decision = tuple[RowMode, str | None, str | None, str]  # mode, parent item, rule text, reason
@@ -322,8 +316,8 @@ def _decide(
             _changes(child_items[name], parent_items[name], origin, renamed=False),
         )
     if name in parent_items:
-        theirs = _kind(parent_items[name])
-        return "new", None, None, f"the parent's `{name}` is an {theirs}, this one a {kind}"
+        mine, theirs = _kind(child_items[name]), _kind(parent_items[name])
+        return "new", None, None, f"`{name}` is {_a(mine)} here and {_a(theirs)} in the parent"
     return "new", None, None, f"the parent has no `{name}`"
 
 
@@ -490,13 +484,23 @@ def _spell(source: Any) -> str:
 
 
 def _drop_reason(
-    kind: UnitKind, name: str, child: Hierarchy, child_items: Mapping[str, Item]
+    kind: UnitKind,
+    name: str,
+    child: Hierarchy,
+    child_items: Mapping[str, Item],
+    explicit: Mapping[str, tuple[int, ReuseRule]],
 ) -> str:
     if kind == "layer":
         return f"`{child.name}` has fewer layers"
+    if name in explicit:
+        return f"`{name}` here starts from the parent's `{explicit[name][1].old}` (a rule)"
     if name in child_items:
-        return f"`{name}` here starts from another parent item (a rule), or is of another kind"
+        return f"`{name}` is {_a(_kind(child_items[name]))} here, of another kind"
     return f"only the parent has `{name}`"
+
+
+def _a(kind: str) -> str:
+    return f"an {kind}" if kind[0] in "aeiou" else f"a {kind}"
 
 
 # --- shapes and units ------------------------------------------------------------

@@ -56,3 +56,38 @@ def test_each_stage_fits_its_hierarchy(task: str) -> None:
     batch = make_batch(plan, generate(task, 4, seed=0), [0, 1, 2, 3])
     assert batch.labels[plan.output].shape == (4, 2 if task == "lift" else 4)
     assert all(bool(present.all()) for present in batch.present.values())
+
+
+def test_growth_experiment_plumbing_on_a_tiny_budget(tmp_path) -> None:
+    from compiler.growth import GrowthConfig, run_growth
+
+    from .support import LIBRARY
+
+    config = GrowthConfig(
+        max_steps=4, parent_steps=2, ablation_steps=2, eval_every=2, train_size=16,
+        held_out=8, width=16, heads=2, batch_size=4,
+    )  # fmt: skip
+    lines: list[str] = []
+    results = run_growth(config, LIBRARY, tmp_path, report=lines.append)
+    assert [(r.stage, r.start, r.variant) for r in results] == [
+        ("lift", "scratch", "file rules"),
+        ("stack", "scratch", "file rules"),
+        ("stack", "lift", "file rules"),
+        ("stack", "lift", "Image freeze"),
+        ("stack_dist", "scratch", "file rules"),
+        ("stack_dist", "stack", "file rules"),
+        ("stack_dist", "stack", "Image freeze"),
+    ]
+    assert len(lines) == len(results)
+    by = {(r.stage, r.start, r.variant): r for r in results}
+    # Parents train their whole budget; the last stage stops at its cap here.
+    assert by[("lift", "scratch", "file rules")].steps == 2
+    assert by[("stack", "lift", "file rules")].steps == 2
+    assert by[("stack_dist", "stack", "file rules")].steps == 4
+    assert by[("stack", "scratch", "file rules")].reuse is None
+    grown = by[("stack_dist", "stack", "file rules")].reuse
+    frozen = by[("stack_dist", "stack", "Image freeze")].reuse
+    assert grown is not None and grown["freeze"] == 0 and grown["finetune"] > 0
+    assert frozen is not None and frozen["freeze"] == 1
+    for result in results:
+        assert [step for step, _, _ in result.curve] == list(range(2, result.steps + 1, 2))

@@ -260,3 +260,15 @@ def test_cli_invalid_child_prints_diagnostics(tmp_path, capsys: pytest.CaptureFi
     bad.write_text("hierarchy bad {\n  output CTRL\n}\n")
     assert main(["reuse", str(bad), "--parent", str(LIBRARY / "lift.hier")]) == 1
     assert "error[" in capsys.readouterr().err
+
+
+def test_commands_import_no_framework_until_they_run() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, automa_dsl.commands.reuse, automa_dsl.commands.train; "
+        "print(sorted(m for m in ('torch', 'safetensors') if m in sys.modules))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]"

@@ -18,9 +18,18 @@ from compiler.run import RunOptions, start_model, train_run
 from compiler.sources import SyntheticSource
 from compiler.training import Trainer
 
-from .support import LIBRARY, library
+from .support import LIBRARY
 
 TINY_TRAIN = TrainConfig(steps=6, batch_size=8, learning_rate=1e-3, threads=1)
+
+
+def stack_freezing_the_image(folder: Path) -> Path:
+    """synthetic_stack with the library's `Image freeze` in place of its own Image rule."""
+    text = (LIBRARY / "synthetic_stack.hier").read_text()
+    rule = next(line for line in text.splitlines() if line.strip().startswith("Image "))
+    path = folder / "synthetic_stack.hier"
+    path.write_text(text.replace(rule, "    Image freeze"))
+    return path
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +52,7 @@ def test_cli_growth_keeps_frozen_weights_bit_for_bit_and_moves_finetuned_ones(
     capsys.readouterr()
     out = tmp_path / "stack"
     argv = [
-        "train", str(LIBRARY / "synthetic_stack.hier"), "--synthetic", "stack",
+        "train", str(stack_freezing_the_image(tmp_path)), "--synthetic", "stack",
         "--train-size", "32", "--held-out", "8", "--steps", "8", "--batch-size", "8",
         "--threads", "1", "--init-from", str(lift_run), "--out", str(out), "--quiet", "--json",
     ]  # fmt: skip
@@ -72,9 +81,11 @@ def test_cli_growth_keeps_frozen_weights_bit_for_bit_and_moves_finetuned_ones(
     assert json.loads((out / "run.json").read_text())["reuse"]["freeze"] == 1
 
 
-def test_start_model_copies_freezes_and_keeps_fresh_ones_fresh(lift_run: Path) -> None:
+def test_start_model_copies_freezes_and_keeps_fresh_ones_fresh(
+    lift_run: Path, tmp_path: Path
+) -> None:
     parent = read_checkpoint(lift_run)
-    stack = library("synthetic_stack")
+    stack = load(stack_freezing_the_image(tmp_path))
     started = start_model(stack, init_from=lift_run)
     model, plan = started.model, started.reuse
     assert plan is not None
