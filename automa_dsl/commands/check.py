@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
-from automa_dsl.cli import EXIT_FAILED, EXIT_OK, EXIT_TOOL_ERROR
+from automa_dsl.cli import EXIT_FAILED, EXIT_OK, EXIT_TOOL_ERROR, CommandError
 from automa_dsl.commands._common import hier_files, use_color
 from automa_dsl.diagnostics import Diagnostic, render_all
 from automa_dsl.loader import Analysis, UnreadableSource, analyse_path
@@ -22,7 +23,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("paths", nargs="+", metavar="FILE|DIR")
     parser.add_argument("--json", action="store_true", help="print diagnostics as a JSON list")
     parser.add_argument("--hash", action="store_true", help="print each valid file's semantic hash")
+    parser.add_argument(
+        "--data",
+        type=Path,
+        metavar="DATASET",
+        help="also check the label bindings against a recorded dataset (fields, classes, slots)",
+    )
     parser.set_defaults(handler=run)
+
+
+def _binding_diagnostics(analysis: Analysis, dataset: Path) -> list[Diagnostic]:
+    """Diagnostics of a valid hierarchy's labels against a recorded dataset."""
+    # The robot side is optional for the language; import it only when asked.
+    from automa_robot.bindings import check_bindings
+    from automa_robot.dataset import DatasetError
+
+    assert analysis.hierarchy is not None
+    try:
+        found = check_bindings(analysis.hierarchy, dataset, analysis.source_map)
+    except DatasetError as error:
+        raise CommandError(str(error)) from None
+    return [d.with_file(analysis.file) for d in found]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -41,9 +62,12 @@ def run(args: argparse.Namespace) -> int:
             if not args.json:
                 print(render_all(error.diagnostics, None, use_color(sys.stderr)), file=sys.stderr)
             continue
-        diagnostics.extend(analysis.diagnostics)
         if analysis.ok and analysis.hierarchy is not None:
-            hashes[str(path)] = analysis.hierarchy.hash
+            if args.data is not None:
+                analysis.diagnostics.extend(_binding_diagnostics(analysis, args.data))
+            if analysis.ok:
+                hashes[str(path)] = analysis.hierarchy.hash
+        diagnostics.extend(analysis.diagnostics)
         if not args.json and analysis.diagnostics:
             print(render_all(analysis.diagnostics, analysis.text, color) + "\n")
     errors = sum(1 for d in diagnostics if d.severity == "error")

@@ -51,3 +51,25 @@ def test_category_missing_a_seen_value_is_e502(datasets):
     kept = [o for o in ("milk", "bread", "cereal", "can") if o != seen[0]]
     broken = text.replace("category(milk, bread, cereal, can)", f"category({', '.join(kept)})")
     assert [c for c, _ in codes_for(broken, datasets["sort_dist"])] == ["E502"]
+
+
+def test_automa_check_with_data_reports_bindings_and_exits_1(datasets, tmp_path, capsys):
+    from automa_dsl.cli import main
+
+    good = HIERARCHIES / "sort_dist.hier"
+    assert main(["check", str(good), "--data", str(datasets["sort_dist"])]) == 0
+    broken = tmp_path / "broken.hier"
+    broken.write_text(good.read_text().replace("field(robot0_eef_pose)", "field(robot0_eef_pos3)"))
+    capsys.readouterr()
+    assert main(["check", str(broken), "--data", str(datasets["sort_dist"]), "--json"]) == 1
+    found = json.loads(capsys.readouterr().out)
+    assert [d["code"] for d in found if d["severity"] == "error"] == ["E501"]
+    assert found[0]["file"] == str(broken)
+
+
+def test_automa_check_with_a_missing_dataset_is_a_one_line_error(tmp_path, capsys):
+    from automa_dsl.cli import main
+
+    assert main(["check", str(HIERARCHIES / "lift.hier"), "--data", str(tmp_path / "no.hdf5")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no.hdf5" in err[0]
