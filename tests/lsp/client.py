@@ -235,3 +235,26 @@ def find(text: str, needle: str, occurrence: int = 1, shift: int = 0) -> dict[st
     for _ in range(occurrence):
         index = text.index(needle, index + 1)
     return position_of(text, index + shift)
+
+
+def offset_at(text: str, position: dict[str, int]) -> int:
+    """The offset of an LSP position (UTF-16 columns) in `text`; the inverse of position_of."""
+    starts = [0]
+    index = 0
+    while index < len(text):
+        if text.startswith("\r\n", index):
+            index += 2
+            starts.append(index)
+            continue
+        if text[index] in "\r\n":
+            starts.append(index + 1)
+        index += 1
+    line = position["line"]
+    assert 0 <= line < len(starts), position
+    start = starts[line]
+    units = 0
+    index = start
+    while units < position["character"]:
+        units += 2 if ord(text[index]) > 0xFFFF else 1
+        index += 1
+    return index
