@@ -24,7 +24,8 @@ BROKEN = STACK_DIST.replace("<- Image@label, Top ", "<- Image@label, Topp ").rep
 # (one of them two UTF-16 units long), so that columns after it differ in every encoding.
 NON_ASCII = STACK_DIST.replace(
     "  input EE    : vector(7)\n",
-    '  input EE    : vector(7) "Hand pose, in métres 🦾" module Extra : point2d <- Imag ~ field(x)\n',
+    '  input EE    : vector(7) "Hand pose, in métres 🦾"'
+    " module Extra : point2d <- Imag ~ field(x)\n",
 )
 
 
