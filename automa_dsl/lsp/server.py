@@ -541,8 +541,17 @@ def _in_parent(ls: HierServer, document: OpenDocument, offset: int) -> types.Loc
     return types.Location(uri, other.range(target.occurrence.start, target.occurrence.end))
 
 
+class _QuietRefusals(logging.Filter):
+    """A refused rename is an answer, not a problem: pygls need not log its traceback."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        error = record.exc_info[1] if record.exc_info else None
+        return not isinstance(error, JsonRpcInvalidParams)
+
+
 def serve() -> bool:
     """Serve on stdin and stdout; True when the client shut the server down before `exit`."""
+    logging.getLogger("pygls.protocol.json_rpc").addFilter(_QuietRefusals())
     server = create_server()
     server.start_io()
     return server.shut_down

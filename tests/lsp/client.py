@@ -208,15 +208,17 @@ class Client:
 
 
 def position_of(text: str, offset: int) -> dict[str, int]:
-    """The LSP position (UTF-16 columns; lines broken at \\r\\n, \\r and \\n) of an offset."""
+    """The LSP position (UTF-16 columns; lines broken at \\r\\n, \\r and \\n) of an offset.
+
+    An offset between the two characters of a `\\r\\n` is the end of its line."""
+    if 0 < offset < len(text) and text[offset - 1 : offset + 1] == "\r\n":
+        offset -= 1
     line = 0
     line_start = 0
     index = 0
     while index < offset:
         char = text[index]
         if char == "\r" and index + 1 < len(text) and text[index + 1] == "\n":
-            if index + 1 >= offset:
-                break
             index += 2
             line += 1
             line_start = index

@@ -23,6 +23,8 @@ def server() -> Iterator[Client]:
         client.initialize(CAPABILITIES)
         yield client
         assert client.process.poll() is None, f"the server died: {client.stderr()}"
+        # A handler that fails answers nothing and logs why: none may have.
+        assert "Traceback" not in client.stderr(), client.stderr()
         assert client.shutdown() == 0
     finally:
         client.kill()
