@@ -9,6 +9,7 @@ however broken, takes the server down.
 from __future__ import annotations
 
 import functools
+import gc
 import logging
 import re
 from collections.abc import Callable, Generator
@@ -549,10 +550,32 @@ class _QuietRefusals(logging.Filter):
         return not isinstance(error, JsonRpcInvalidParams)
 
 
+_WARM_UP = """hierarchy warm {
+  instruction "pick the {object}"
+  input Lang : text(tokens=8)
+  module Object : category(red) <- Lang@label ~ slot(object)
+  module CTRL : action(7) <- Object ~ action
+  output CTRL
+}
+"""
+
+
+def warm_up() -> None:
+    """Build the parser and run every stage once, so the first request pays no start-up cost;
+    then move what start-up made out of the collector's way (it stays for the whole run)."""
+    format_text(_WARM_UP)
+    document = OpenDocument("untitled:warm-up", _WARM_UP, None, UTF16)
+    hover.tree_layers(document.symbols or SymbolIndex())
+    completion.complete(_WARM_UP, _WARM_UP.index("<- ") + 3)
+    gc.collect()
+    gc.freeze()
+
+
 def serve() -> bool:
     """Serve on stdin and stdout; True when the client shut the server down before `exit`."""
     logging.getLogger("pygls.protocol.json_rpc").addFilter(_QuietRefusals())
     server = create_server()
+    warm_up()
     server.start_io()
     return server.shut_down
 
