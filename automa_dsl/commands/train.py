@@ -41,6 +41,31 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="synthetic squares: pick (hierarchies/synthetic.hier) or a growth stage, "
         "lift, stack or stack_dist (hierarchies/synthetic_*.hier)",
     )
+    sources.add_argument(
+        "--data",
+        metavar="DATASET",
+        help="a robot dataset from `automa collect` (HDF5); validation demos are held out",
+    )
+    robot = parser.add_argument_group("robot datasets (--data)")
+    robot.add_argument(
+        "--config",
+        metavar="FILE",
+        help="run config (TOML or JSON: [model], [train], [train.loss], [data], [image_bc], "
+        "mask, baseline, eval_every, save_every); flags override it; saved as config.json",
+    )
+    robot.add_argument(
+        "--baseline",
+        choices=("modattn", "image-bc"),
+        help="modattn: the same model, mask none, action loss only; "
+        "image-bc: ResNet-18 + FiLM on the instruction",
+    )
+    robot.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out exactly where latest.ckpt left it (same config)",
+    )
+    robot.add_argument("--labels", metavar="LABELS.h5", help="labels from `automa label`")
+    robot.add_argument("--max-demos", type=int, help="train on the first N demos only")
     data.add_argument("--train-size", type=int, default=2000, help="training samples (2000)")
     data.add_argument("--held-out", type=int, default=256, help="held-out samples (256)")
     data.add_argument("--data-seed", type=int, default=0, help="seed of the samples (0)")
@@ -57,19 +82,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     model.add_argument("--heads", type=int)
     model.add_argument("--text-encoder", choices=("auto", "minilm", "learned"))
     model.add_argument("--init-seed", type=int, help="seed of the fresh initialisation (0)")
-    model.add_argument("--mask", choices=("hard", "soft", "none"), default="hard")
+    model.add_argument("--mask", choices=("hard", "soft", "none"), help="mask mode (hard)")
 
     training = parser.add_argument_group("training")
-    training.add_argument("--steps", type=int, default=1000, help="optimiser steps (1000)")
-    training.add_argument("--batch-size", type=int, default=32, help="samples per step (32)")
-    training.add_argument("--lr", type=float, default=1e-3, help="peak learning rate (1e-3)")
-    training.add_argument("--seed", type=int, default=0, help="seed of the batch order (0)")
-    training.add_argument("--threads", type=int, help="torch threads (default: torch's)")
     training.add_argument(
-        "--eval-every", type=int, default=0, help="evaluate on held-out samples every N steps"
+        "--steps", type=int, help="optimiser steps (1000; --data: 3000)"
     )
     training.add_argument(
-        "--save-every", type=int, default=200, help="write latest.ckpt every N steps (200)"
+        "--batch-size", type=int, help="samples per step (32; --data: 64)"
+    )
+    training.add_argument("--lr", type=float, help="peak learning rate (1e-3; --data: 3e-4)")
+    training.add_argument("--seed", type=int, help="seed of the batch order (0)")
+    training.add_argument(
+        "--threads", type=int, help="torch threads (default: torch's; --data: 2)"
+    )
+    training.add_argument(
+        "--eval-every",
+        type=int,
+        help="evaluate on held-out samples every N steps (0: at the end; --data: 250)",
+    )
+    training.add_argument(
+        "--save-every", type=int, help="write latest.ckpt every N steps (200; --data: 250)"
     )
 
     parser.add_argument("--out", metavar="runs/NAME", help="run folder (default: runs/<name>)")
@@ -97,6 +130,12 @@ def run(args: argparse.Namespace) -> int:
         )
         return EXIT_FAILED
     hierarchy = analysis.hierarchy
+    if args.data is not None:
+        from automa_dsl.commands._train_robot import run_robot
+
+        return run_robot(args, hierarchy)
+    _robot_flags_only_with_data(args)
+    _synthetic_defaults(args)
     try:
         source = data_source(args)
         options = _options(args, hierarchy.name)
@@ -125,6 +164,32 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(_report(summary))
     return EXIT_OK
+
+
+# The synthetic path's defaults (the robot path's come from its run config).
+_SYNTHETIC_DEFAULTS = {
+    "mask": "hard",
+    "steps": 1000,
+    "batch_size": 32,
+    "lr": 1e-3,
+    "eval_every": 0,
+    "save_every": 200,
+    "seed": 0,
+}
+
+
+def _synthetic_defaults(args: argparse.Namespace) -> None:
+    for key, value in _SYNTHETIC_DEFAULTS.items():
+        if getattr(args, key, None) is None:
+            setattr(args, key, value)
+
+
+def _robot_flags_only_with_data(args: argparse.Namespace) -> None:
+    for flag in ("config", "baseline", "labels", "max_demos"):
+        if getattr(args, flag, None) is not None:
+            raise CommandError(f"--{flag.replace('_', '-')} applies to --data DATASET only")
+    if getattr(args, "resume", False):
+        raise CommandError("--resume applies to --data DATASET runs only")
 
 
 def data_source(args: argparse.Namespace) -> DataSource:

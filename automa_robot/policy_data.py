@@ -1,0 +1,461 @@
+"""A robot dataset (+ optional labels file) -> the compiler's `Demos`, split by demo.
+
+`RobotSource` is the robot counterpart of `compiler.sources.SyntheticSource`: a run asks
+it for training and validation samples, a `DatasetInfo` record (fingerprint,
+normalisation stats, how each input was bound) and validation metrics.
+
+Bindings (what each of the plan's inputs reads, recorded in the checkpoint):
+- a text input reads the demo's instruction;
+- an image input reads the dataset's camera image (`obs/<camera>_image`), resized to
+  the input's size when the two differ (pixel labels are scaled with it);
+- a vector input reads `obs/<Name>` when the dataset has it, else `obs/robot0_eef_pose`
+  for a 7-wide input, else the one observation of its width.
+
+Normalisation: vector observations, vector `field(...)` labels and actions are z-scored
+with the training set's mean and std (std floored at `STD_FLOOR`); the policy undoes it
+at run time with the stats stored in the checkpoint. Images and pixel labels are raw.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from automa_dsl.model import DetectLabel, FieldLabel, Hierarchy, SlotLabel
+from compiler.batch import Demos
+from compiler.checkpoint import DatasetInfo, Stats
+from compiler.plan import Plan
+
+STD_FLOOR = 1e-2
+EEF_POSE_KEY = "robot0_eef_pose"
+# A gripper pointing down is a half turn about a horizontal axis, where axis-angle jumps
+# between +pi n and -pi n. Poses are read with the rotation vector on the side of this
+# direction (angle in [0, 2 pi)), which is the same rotation and continuous there.
+ROTVEC_SIDE = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+
+
+def canonical_pose(pose: np.ndarray) -> np.ndarray:
+    """(..., 7) eef poses (position, axis-angle, opening) with a continuous rotation vector."""
+    pose = np.array(pose, dtype=np.float32, copy=True)
+    rotvec = pose[..., 3:6].astype(np.float64)
+    angle = np.linalg.norm(rotvec, axis=-1, keepdims=True)
+    flip = (rotvec @ ROTVEC_SIDE)[..., None] < 0
+    safe = np.where(angle > 1e-9, angle, 1.0)
+    pose[..., 3:6] = np.where(flip, rotvec * (1.0 - 2.0 * np.pi / safe), rotvec)
+    return pose
+
+
+class PolicyDataError(ValueError):
+    """The dataset cannot feed this plan: one line naming the problem and a fix."""
+
+
+@dataclass
+class DemoRecord:
+    """One demo's arrays, before normalisation and splitting."""
+
+    name: str
+    seed: int
+    instruction: str
+    slots: dict[str, str]
+    observations: dict[str, np.ndarray]  # by input name
+    actions: np.ndarray
+    objects: list[dict[str, tuple[float, float]]]
+    fields: dict[str, np.ndarray]
+
+
+@dataclass
+class Bindings:
+    """Which dataset array each input reads, and the image geometry."""
+
+    inputs: dict[str, str]  # input name -> dataset key (`instruction` for text)
+    dataset_image: int  # the dataset's image side
+    resize: dict[str, tuple[int, int]] = field(default_factory=dict)  # image input -> (H, W)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready."""
+        return {
+            "inputs": dict(self.inputs),
+            "dataset_image": self.dataset_image,
+            "resize": {k: list(v) for k, v in self.resize.items()},
+        }
+
+
+def bind_inputs(plan: Plan, obs_keys: dict[str, tuple[int, ...]], camera: str, image: int
+                ) -> Bindings:
+    """Choose the dataset key of every input of `plan` (see the module docstring)."""
+    inputs: dict[str, str] = {}
+    resize: dict[str, tuple[int, int]] = {}
+    image_key = f"{camera}_image"
+    for item in plan.inputs:
+        kind = item.type.kind
+        if kind == "text":
+            inputs[item.name] = "instruction"
+        elif kind == "image":
+            if image_key not in obs_keys:
+                raise PolicyDataError(
+                    f"input `{item.name}` is an image, but the dataset has no `obs/{image_key}`; "
+                    "collect it with a camera (automa collect --image 128)"
+                )
+            inputs[item.name] = image_key
+            size = (item.type.height, item.type.width)  # type: ignore[union-attr]
+            if size != (image, image):
+                resize[item.name] = size
+        else:
+            width = item.type.size  # type: ignore[union-attr]
+            if item.name in obs_keys and obs_keys[item.name] == (width,):
+                inputs[item.name] = item.name
+            elif width == 7 and obs_keys.get(EEF_POSE_KEY) == (7,):
+                inputs[item.name] = EEF_POSE_KEY
+            else:
+                same = [k for k, shape in obs_keys.items() if shape == (width,)]
+                if len(same) != 1:
+                    found = ", ".join(f"{k} {list(s)}" for k, s in sorted(obs_keys.items()))
+                    raise PolicyDataError(
+                        f"input `{item.name}` is vector({width}), and the dataset has "
+                        f"{'no' if not same else 'several'} observation of that width "
+                        f"({found}); name the input after the observation it reads"
+                    )
+                inputs[item.name] = same[0]
+    return Bindings(inputs, image, resize)
+
+
+def _resize_images(images: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """(T, 3, h, w) uint8 -> (T, 3, H, W) uint8 with area/bilinear interpolation."""
+    import torch
+    import torch.nn.functional as F
+
+    tensor = torch.from_numpy(images).float()
+    mode = "area" if size[0] < images.shape[2] else "bilinear"
+    out = F.interpolate(tensor, size=size, mode=mode)
+    return out.round().clamp(0, 255).to(torch.uint8).numpy()
+
+
+def read_demos(
+    path: Path,
+    hierarchy: Hierarchy,
+    plan: Plan,
+    labels: Path | None = None,
+    max_demos: int | None = None,
+) -> tuple[list[DemoRecord], Bindings, dict[str, Any]]:
+    """Every demo of the dataset as arrays for `plan`, with the dataset's settings."""
+    from automa_robot.dataset import DatasetError, demo_names, open_dataset, read_meta
+    from automa_robot.labels import LabelError, module_targets
+
+    try:
+        handle = open_dataset(Path(path))
+    except DatasetError as error:
+        raise PolicyDataError(f"{error}; pass a dataset written by `automa collect`") from None
+    label_handle = None
+    try:
+        meta = read_meta(handle)
+        names = demo_names(handle)
+        if max_demos is not None:
+            names = names[:max_demos]
+        if not names:
+            raise PolicyDataError(f"{path} holds no demos; collect some with `automa collect`")
+        first = handle["data"][names[0]]
+        obs_keys = {k: tuple(first["obs"][k].shape[1:]) for k in first["obs"]}
+        bindings = bind_inputs(plan, obs_keys, meta.camera, meta.image_size)
+        if labels is not None:
+            label_handle = _open_labels(Path(labels), hierarchy)
+        detect_modules = {
+            m.name: m for m in hierarchy.modules if isinstance(m.label, DetectLabel)
+        }
+        field_keys = sorted(
+            {m.label.key for m in hierarchy.modules if isinstance(m.label, FieldLabel)}
+        )
+        records: list[DemoRecord] = []
+        for name in names:
+            group = handle["data"][name]
+            try:
+                targets = module_targets(hierarchy, group)
+            except LabelError as error:
+                raise PolicyDataError(
+                    f"{path} {name}: {error}; run `automa check {hierarchy.name}.hier --data "
+                    f"{path}` for the details"
+                ) from None
+            if label_handle is not None:
+                targets.update(_stored_targets(label_handle, name, path))
+            records.append(
+                _record(group, name, hierarchy, plan, bindings, targets, detect_modules,
+                        field_keys)
+            )
+        settings = {
+            "task": meta.task,
+            "robot": meta.robot,
+            "camera": meta.camera,
+            "image_size": meta.image_size,
+            "env_name": meta.env_args.get("env_name"),
+        }
+        return records, bindings, settings
+    except (KeyError, OSError) as error:
+        raise PolicyDataError(
+            f"{path}: damaged or incomplete dataset ({type(error).__name__}: {error}); "
+            "collect it again"
+        ) from None
+    finally:
+        handle.close()
+        if label_handle is not None:
+            label_handle.close()
+
+
+def _open_labels(path: Path, hierarchy: Hierarchy) -> Any:
+    import h5py
+
+    from automa_robot.labels import FORMAT
+
+    if not path.exists():
+        raise PolicyDataError(f"{path}: no such labels file; write it with `automa label`")
+    try:
+        handle = h5py.File(path, "r")
+    except OSError:
+        raise PolicyDataError(f"{path}: not a readable HDF5 labels file") from None
+    if handle.attrs.get("automa_format") != FORMAT:
+        handle.close()
+        raise PolicyDataError(f"{path}: not an automa labels file (automa_format={FORMAT!r})")
+    if handle.attrs.get("hierarchy_hash") != hierarchy.hash:
+        handle.close()
+        raise PolicyDataError(
+            f"{path} was labelled for another version of `{handle.attrs.get('hierarchy')}`; "
+            f"label again: automa label DATASET --hierarchy {hierarchy.name}.hier -o {path}"
+        )
+    return handle
+
+
+def _stored_targets(handle: Any, name: str, path: Path) -> dict[str, Any]:
+    from automa_robot.labels import Target
+
+    if name not in handle:
+        raise PolicyDataError(f"the labels file has no `{name}`; label the dataset {path} again")
+    found = {}
+    for module, entry in handle[name].items():
+        classes = tuple(json.loads(entry.attrs["classes"])) if "classes" in entry.attrs else None
+        found[module] = Target(
+            str(entry.attrs["kind"]), entry["target"][:], entry["mask"][:].astype(bool), classes
+        )
+    return found
+
+
+def _record(
+    group: Any,
+    name: str,
+    hierarchy: Hierarchy,
+    plan: Plan,
+    bindings: Bindings,
+    targets: dict[str, Any],
+    detect_modules: dict[str, Any],
+    field_keys: list[str],
+) -> DemoRecord:
+    from automa_robot.labels import _field
+
+    steps = int(group.attrs["num_samples"])
+    slots = json.loads(group.attrs["slots"])
+    observations: dict[str, np.ndarray] = {}
+    scale = (1.0, 1.0)
+    for item in plan.inputs:
+        key = bindings.inputs[item.name]
+        if item.type.kind == "text":
+            continue
+        array = np.asarray(group["obs"][key][:])
+        if item.type.kind == "image":
+            array = np.ascontiguousarray(array.transpose(0, 3, 1, 2))
+            if item.name in bindings.resize:
+                height, width = bindings.resize[item.name]
+                scale = (width / array.shape[3], height / array.shape[2])
+                array = _resize_images(array, (height, width))
+            observations[item.name] = array
+        else:
+            array = array.astype(np.float32)
+            observations[item.name] = canonical_pose(array) if key == EEF_POSE_KEY else array
+    objects: list[dict[str, tuple[float, float]]] = [{} for _ in range(steps)]
+    for module_name, module in detect_modules.items():
+        target = targets.get(module_name)
+        source = hierarchy.module(module.label.module)
+        if target is None or source is None or not isinstance(source.label, SlotLabel):
+            continue
+        object_name = str(slots[source.label.slot])
+        uv = np.asarray(target.target, dtype=np.float64)
+        # Pixel centres at integers: scaling maps centre c of w pixels to (c + .5) s - .5.
+        uv = (uv + 0.5) * np.asarray(scale) - 0.5
+        for step in np.flatnonzero(target.mask):
+            objects[step][object_name] = (float(uv[step, 0]), float(uv[step, 1]))
+    fields = {key: _field(group, key).astype(np.float32).reshape(steps, -1) for key in field_keys}
+    if EEF_POSE_KEY in fields and fields[EEF_POSE_KEY].shape[1] == 7:
+        fields[EEF_POSE_KEY] = canonical_pose(fields[EEF_POSE_KEY])
+    return DemoRecord(
+        name=name,
+        seed=int(group.attrs.get("seed", -1)),
+        instruction=str(group.attrs["instruction"]),
+        slots=slots,
+        observations=observations,
+        actions=np.asarray(group["actions"][:], dtype=np.float32),
+        objects=objects,
+        fields=fields,
+    )
+
+
+def split_demos(count: int, fraction: float, seed: int) -> tuple[list[int], list[int]]:
+    """(training, validation) demo indices: a seeded shuffle, whole demos on each side."""
+    if count < 2 or fraction <= 0:
+        return list(range(count)), []
+    order = np.random.default_rng(seed).permutation(count).tolist()
+    held = min(count - 1, max(1, round(fraction * count)))
+    return sorted(order[held:]), sorted(order[:held])
+
+
+def _stats(value: np.ndarray) -> Stats:
+    value = np.asarray(value, dtype=np.float64).reshape(len(value), -1)
+    return Stats(
+        mean=tuple(float(v) for v in value.mean(axis=0)),
+        std=tuple(float(v) for v in value.std(axis=0)),
+        min=tuple(float(v) for v in value.min(axis=0)),
+        max=tuple(float(v) for v in value.max(axis=0)),
+    )
+
+
+def z_parameters(stats: Stats) -> tuple[np.ndarray, np.ndarray]:
+    """(mean, std) as float32 arrays, std floored so a constant dimension stays finite."""
+    mean = np.asarray(stats.mean, dtype=np.float32)
+    std = np.maximum(np.asarray(stats.std, dtype=np.float32), STD_FLOOR)
+    return mean, std
+
+
+def _concat(records: list[DemoRecord], plan: Plan, stats: dict[str, Stats]) -> Demos:
+    if not records:
+        return Demos([], {}, None, [], {})
+    instructions = [r.instruction for r in records for _ in range(len(r.actions))]
+    observations: dict[str, np.ndarray] = {}
+    for item in plan.inputs:
+        if item.type.kind == "text":
+            continue
+        value = np.concatenate([r.observations[item.name] for r in records])
+        if item.type.kind == "vector":
+            mean, std = z_parameters(stats[f"obs/{item.name}"])
+            value = ((value - mean) / std).astype(np.float32)
+        observations[item.name] = value
+    mean, std = z_parameters(stats["action"])
+    actions = ((np.concatenate([r.actions for r in records]) - mean) / std).astype(np.float32)
+    objects = [row for r in records for row in r.objects]
+    fields = {}
+    for key in records[0].fields:
+        value = np.concatenate([r.fields[key] for r in records])
+        mean, std = z_parameters(stats[f"field/{key}"])
+        fields[key] = ((value - mean) / std).astype(np.float32)
+    return Demos(instructions, observations, actions, objects, fields)
+
+
+class RobotSource:
+    """A robot dataset as a data source: training and validation demos, stats, metrics."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        hierarchy: Hierarchy,
+        plan: Plan,
+        *,
+        labels: str | Path | None = None,
+        val_fraction: float = 0.1,
+        split_seed: int = 0,
+        max_demos: int | None = None,
+    ) -> None:
+        self.path = Path(path)
+        self.plan = plan
+        self.labels = Path(labels) if labels is not None else None
+        records, self.bindings, self.settings = read_demos(
+            self.path, hierarchy, plan, self.labels, max_demos
+        )
+        train_rows, val_rows = split_demos(len(records), val_fraction, split_seed)
+        self.train_records = [records[i] for i in train_rows]
+        self.val_records = [records[i] for i in val_rows]
+        self.split_seed = split_seed
+        self.val_fraction = val_fraction
+        self.all_seeds = sorted(r.seed for r in records)
+        self.stats = self._stats()
+        self._train = _concat(self.train_records, plan, self.stats)
+        self._val = _concat(self.val_records, plan, self.stats)
+
+    def _stats(self) -> dict[str, Stats]:
+        records = self.train_records
+        stats = {"action": _stats(np.concatenate([r.actions for r in records]))}
+        for item in self.plan.inputs:
+            if item.type.kind == "vector":
+                stats[f"obs/{item.name}"] = _stats(
+                    np.concatenate([r.observations[item.name] for r in records])
+                )
+        for key in records[0].fields:
+            stats[f"field/{key}"] = _stats(np.concatenate([r.fields[key] for r in records]))
+        return stats
+
+    def training(self) -> Demos:
+        """Samples of the training demos (normalised)."""
+        return self._train
+
+    def held_out(self) -> Demos:
+        """Samples of the validation demos (the training ones if there are none)."""
+        return self._val if len(self._val) else self._train
+
+    def info(self) -> DatasetInfo:
+        """The record that goes into checkpoints."""
+        digest = hashlib.sha256()
+        digest.update(str([r.name for r in self.train_records]).encode())
+        for record in self.train_records:
+            digest.update(record.instruction.encode())
+            digest.update(np.ascontiguousarray(record.actions).tobytes())
+            for key in sorted(record.observations):
+                value = np.ascontiguousarray(record.observations[key])
+                digest.update(value[:: max(1, len(value) // 8)].tobytes())
+        return DatasetInfo(
+            source=str(self.path),
+            fingerprint=digest.hexdigest(),
+            samples=len(self._train),
+            details={
+                "kind": "robot",
+                **self.settings,
+                "labels": str(self.labels) if self.labels else None,
+                "bindings": self.bindings.to_dict(),
+                "train_demos": [r.name for r in self.train_records],
+                "val_demos": [r.name for r in self.val_records],
+                "val_samples": len(self._val),
+                "split_seed": self.split_seed,
+                "val_fraction": self.val_fraction,
+                "demo_seeds": self.all_seeds,
+                "normalised": sorted(self.stats),
+                "std_floor": STD_FLOOR,
+                "canonical_pose": {"key": EEF_POSE_KEY, "rotvec_side": ROTVEC_SIDE.tolist()},
+            },
+            normalisation=self.stats,
+        )
+
+    def metrics(self, model: Any, demos: Demos) -> dict[str, float]:
+        """Validation metrics: the compiler's per-head ones, or the action error of a baseline."""
+        return validation_metrics(model, demos)
+
+
+def validation_metrics(model: Any, demos: Demos, batch_size: int = 128) -> dict[str, float]:
+    """Per-head metrics (`compiler.training.evaluate`) and `action_l1` (normalised units)."""
+    import torch
+
+    from compiler.batch import make_batch
+    from compiler.model import PlanModel
+    from compiler.training import evaluate
+
+    found: dict[str, float] = {}
+    if isinstance(model, PlanModel):
+        found.update(evaluate(model, demos, batch_size))
+    model.eval()
+    plan = model.plan
+    total, count = 0.0, 0
+    with torch.no_grad():
+        for begin in range(0, len(demos), batch_size):
+            rows = list(range(begin, min(begin + batch_size, len(demos))))
+            batch = make_batch(plan, demos, rows)
+            prediction = model(batch.inputs).predictions[plan.output]
+            total += float((prediction - batch.labels[plan.output]).abs().mean(-1).sum())
+            count += len(rows)
+    found["action_l1"] = total / max(1, count)
+    return found

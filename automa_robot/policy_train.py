@@ -1,0 +1,645 @@
+"""Train a policy on a robot dataset: typed config, validation split, latest + best
+checkpoints, JSON-lines log, exact resume, and data-parallel training under torchrun.
+
+Run folder:
+  config.json        the resolved, validated run config (and what it was run on)
+  log.jsonl          one line per step (loss terms, lr), and `{"step", "eval": {...}}` lines
+  latest.ckpt        the latest weights (compiler.checkpoint format; Image-BC: its own key)
+  best.ckpt          the weights with the lowest validation action error so far
+  state/step_N.safetensors   optimiser state, RNG state and the best-so-far record at step N
+  run.json           a summary, written when the run ends
+
+Exact resume: batch k is a pure function of (seed, k) (seeded epochs over the training
+rows, augmentation shifts drawn from (seed, k)); the optimiser moments, its step and
+torch's RNG state are stored beside latest.ckpt in safetensors (never pickle). Under
+`torchrun` (WORLD_SIZE > 1) each rank takes its slice of the same global batch, and
+DDP averages the gradients: the same model as one process with that global batch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import signal
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from automa_dsl.files import atomic_write_text
+from automa_dsl.model import Hierarchy
+from compiler.baselines import ImageBCConfig
+from compiler.batch import Batch, Demos, make_batch
+from compiler.config import ConfigError, CurriculumStage, LossConfig, ModelConfig, TrainConfig
+
+BASELINES = ("modattn", "image-bc")
+STATE_KEY = "automa_state"
+CONFIG_FILE = "config.json"
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """How the dataset is split and augmented."""
+
+    val_fraction: float = 0.1  # of the demos, whole demos
+    split_seed: int = 0
+    max_demos: int | None = None  # use the first N demos only
+    shift: int = 4  # random-shift augmentation of images, in pixels (0: off)
+    labels: str | None = None  # an `automa label` file; default: the simulator's labels
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ConfigError(f"data.val_fraction must be in [0, 1), got {self.val_fraction}")
+        if self.max_demos is not None and self.max_demos < 1:
+            raise ConfigError(f"data.max_demos must be at least 1, got {self.max_demos}")
+        if self.shift < 0:
+            raise ConfigError(f"data.shift must be >= 0 pixels, got {self.shift}")
+
+
+def _robot_train_defaults() -> TrainConfig:
+    return TrainConfig(
+        steps=3000, batch_size=64, learning_rate=3e-4, warmup_steps=100, threads=2
+    )
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything a robot training run depends on; saved as config.json in the run."""
+
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=_robot_train_defaults)
+    data: DataConfig = field(default_factory=DataConfig)
+    mask: str = "hard"
+    baseline: str | None = None  # None (AutoMA), "modattn" or "image-bc"
+    image_bc: ImageBCConfig = field(default_factory=ImageBCConfig)
+    eval_every: int = 250  # validation (and best.ckpt) every N steps; 0: at the end only
+    save_every: int = 250  # latest.ckpt + state every N steps; 0: at the end only
+
+    def __post_init__(self) -> None:
+        if self.mask not in ("hard", "soft", "none"):
+            raise ConfigError(f"mask must be hard, soft or none, got {self.mask!r}")
+        if self.baseline is not None and self.baseline not in BASELINES:
+            raise ConfigError(
+                f"baseline must be one of {', '.join(BASELINES)} (or absent), got "
+                f"{self.baseline!r}"
+            )
+        for name in ("eval_every", "save_every"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{name} must be 0 or more, got {getattr(self, name)}")
+
+    def effective(self) -> RunConfig:
+        """The config a baseline implies: ModAttn is mask `none` with the action loss only."""
+        if self.baseline == "modattn":
+            loss = dataclasses.replace(
+                self.train.loss, hierarchy_weight=0.0, subtask_weight=0.0, curriculum=()
+            )
+            return dataclasses.replace(
+                self, mask="none", train=dataclasses.replace(self.train, loss=loss)
+            )
+        if self.baseline == "image-bc":
+            loss = dataclasses.replace(
+                self.train.loss, hierarchy_weight=0.0, subtask_weight=0.0, curriculum=()
+            )
+            return dataclasses.replace(
+                self, mask="none", train=dataclasses.replace(self.train, loss=loss)
+            )
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready."""
+        return asdict(self)
+
+
+_SECTIONS = {"model": ModelConfig, "train": TrainConfig, "data": DataConfig,
+             "image_bc": ImageBCConfig}
+
+
+def _build(cls: type, values: dict[str, Any], where: str) -> Any:
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown key{'s' * (len(unknown) > 1)} {', '.join(unknown)}; "
+            f"known: {', '.join(sorted(known))}"
+        )
+    try:
+        return cls(**values)
+    except TypeError as error:
+        raise ConfigError(f"{where}: {error}") from None
+
+
+def config_from_dict(data: dict[str, Any], where: str = "config") -> RunConfig:
+    """A validated RunConfig from nested dicts (the shape of config.json / a TOML file)."""
+    data = dict(data)
+    parts: dict[str, Any] = {}
+    for name, cls in _SECTIONS.items():
+        if name not in data:
+            continue
+        values = dict(data.pop(name) or {})
+        if name == "train":
+            loss = dict(values.pop("loss", {}) or {})
+            stages = loss.pop("curriculum", ()) or ()
+            curriculum = tuple(
+                _build(CurriculumStage, dict(s), f"{where} [train.loss.curriculum]")
+                for s in stages
+            )
+            values["loss"] = _build(LossConfig, {**loss, "curriculum": curriculum},
+                                    f"{where} [train.loss]")
+            values = {**asdict(_robot_train_defaults()), **values}
+            values["loss"] = values["loss"] if isinstance(values["loss"], LossConfig) else \
+                LossConfig(**values["loss"])
+        parts[name] = _build(cls, values, f"{where} [{name}]")
+    return _build(RunConfig, {**data, **parts}, where)
+
+
+def load_config(path: str | Path) -> RunConfig:
+    """A RunConfig from a TOML or JSON file; ConfigError (one line) when it is invalid."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as error:
+        raise ConfigError(f"cannot read config `{path}`: {error.strerror}") from None
+    try:
+        if path.suffix == ".json":
+            data = json.loads(text)
+        else:
+            import tomllib
+
+            data = tomllib.loads(text)
+    except (ValueError, json.JSONDecodeError) as error:
+        raise ConfigError(f"`{path}` is not valid {path.suffix[1:] or 'TOML'}: {error}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"`{path}`: the config must be a table/object at the top")
+    return config_from_dict(data, str(path))
+
+
+def config_digest(config: RunConfig) -> str:
+    """sha256 of the config's JSON form."""
+    return hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()
+
+
+# --- distributed ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class World:
+    """This process's place in a data-parallel run (rank 0 of 1 without torchrun)."""
+
+    rank: int = 0
+    size: int = 1
+
+    @property
+    def main(self) -> bool:
+        """Whether this process writes files and shows progress."""
+        return self.rank == 0
+
+
+def init_world() -> World:
+    """Join the torchrun process group if WORLD_SIZE > 1 (gloo on CPU, NCCL on GPU)."""
+    size = int(os.environ.get("WORLD_SIZE", "1"))
+    if size <= 1:
+        return World()
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        backend = "nccl" if torch.cuda.is_available() else "gloo"
+        dist.init_process_group(backend)
+    return World(dist.get_rank(), dist.get_world_size())
+
+
+# --- batches ----------------------------------------------------------------------
+
+
+class BatchPlan:
+    """Global batch k: rows from seeded epochs, then this rank's slice, then augmentation."""
+
+    def __init__(self, plan: Any, demos: Demos, config: RunConfig, world: World,
+                 action_only: bool) -> None:
+        self.plan = plan
+        self.demos = demos
+        self.batch_size = config.train.batch_size
+        self.seed = config.train.seed
+        self.shift = config.data.shift
+        self.world = world
+        self.action_only = action_only
+        if len(demos) == 0:
+            raise ConfigError("the training split is empty; collect more demos")
+        if self.batch_size % world.size:
+            raise ConfigError(
+                f"train.batch_size={self.batch_size} does not split over {world.size} "
+                f"processes; use a multiple of {world.size}"
+            )
+        self._order: list[int] = []
+        self._generator = np.random.default_rng(self.seed)
+        self._image_inputs = [i.name for i in plan.inputs if i.type.kind == "image"]
+        self._points = [h.module for h in plan.heads if h.type == "point2d"]
+
+    def rows(self, step: int) -> list[int]:
+        """Global rows of batch `step` (0-based)."""
+        needed = (step + 1) * self.batch_size
+        while len(self._order) < needed:
+            self._order.extend(self._generator.permutation(len(self.demos)).tolist())
+        return self._order[step * self.batch_size : needed]
+
+    def __call__(self, step: int) -> Batch:
+        rows = self.rows(step)
+        shifts = np.random.default_rng([self.seed, step, 7]).integers(
+            0, 2 * self.shift + 1, size=(len(rows), 2)
+        )
+        per = self.batch_size // self.world.size
+        part = slice(self.world.rank * per, (self.world.rank + 1) * per)
+        batch = make_batch(self.plan, self.demos, rows[part])
+        if self.shift:
+            self._augment(batch, shifts[part])
+        if self.action_only:
+            output = self.plan.output
+            batch.labels = {output: batch.labels[output]}
+            batch.present = {output: batch.present[output]}
+            batch.label_spans = {}
+        return batch
+
+    def _augment(self, batch: Batch, shifts: np.ndarray) -> None:
+        """Random shift: pad by `shift` (edge pixels), crop back; point labels move with it."""
+        s = self.shift
+        for name in self._image_inputs:
+            images = batch.inputs[name]
+            assert isinstance(images, torch.Tensor)
+            height, width = images.shape[2:]
+            padded = torch.nn.functional.pad(images.float(), (s, s, s, s), mode="replicate")
+            out = torch.empty_like(images)
+            for i, (ox, oy) in enumerate(shifts.tolist()):
+                out[i] = padded[i, :, oy : oy + height, ox : ox + width].to(images.dtype)
+            batch.inputs[name] = out
+        move = torch.tensor(s - shifts, dtype=torch.float32)  # (u, v) += s - offset
+        for module in self._points:
+            if module in batch.labels:
+                batch.labels[module] = batch.labels[module] + move
+
+
+# --- state sidecar ----------------------------------------------------------------
+
+
+def _state_path(out: Path, step: int) -> Path:
+    return out / "state" / f"step_{step:08d}.safetensors"
+
+
+def save_state(out: Path, step: int, optimizer: torch.optim.Optimizer, extra: dict[str, Any]
+               ) -> Path:
+    """Optimiser moments, torch's RNG and `extra` (JSON) at `step`, atomically."""
+    from safetensors.torch import save
+
+    from automa_dsl.files import atomic_write_bytes
+
+    state = optimizer.state_dict()
+    tensors: dict[str, torch.Tensor] = {"rng.torch": torch.get_rng_state().clone()}
+    layout: dict[str, list[str]] = {}
+    scalars: dict[str, dict[str, float]] = {}
+    for index, values in state["state"].items():
+        for key, value in values.items():
+            if isinstance(value, torch.Tensor):
+                tensors[f"optim.{index}.{key}"] = value.detach().cpu().contiguous().clone()
+                layout.setdefault(str(index), []).append(key)
+            else:
+                scalars.setdefault(str(index), {})[key] = float(value)
+    groups = [{k: v for k, v in g.items() if k != "params"} | {"params": g["params"]}
+              for g in state["param_groups"]]
+    meta = {"step": step, "param_groups": groups, "layout": layout, "scalars": scalars, **extra}
+    path = _state_path(out, step)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, save(tensors, metadata={STATE_KEY: json.dumps(meta)}))
+    return path
+
+
+def load_state(path: Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """The tensors and metadata of a state sidecar."""
+    from safetensors import safe_open
+
+    try:
+        with safe_open(str(path), framework="pt") as handle:
+            meta = json.loads((handle.metadata() or {})[STATE_KEY])
+            tensors = {key: handle.get_tensor(key) for key in handle.keys()}
+    except Exception as error:  # noqa: BLE001 - safetensors raises several kinds
+        raise ConfigError(
+            f"cannot resume: the training state `{path}` is unreadable "
+            f"({str(error).splitlines()[0][:60]}); start a new run without --resume"
+        ) from None
+    return tensors, meta
+
+
+def optimizer_state(tensors: dict[str, torch.Tensor], meta: dict[str, Any]) -> dict[str, Any]:
+    """The optimiser's state_dict rebuilt from a sidecar."""
+    state: dict[int, dict[str, Any]] = {}
+    for index, keys in meta["layout"].items():
+        state[int(index)] = {key: tensors[f"optim.{index}.{key}"] for key in keys}
+    for index, values in meta.get("scalars", {}).items():
+        state.setdefault(int(index), {}).update(values)
+    return {"state": state, "param_groups": meta["param_groups"]}
+
+
+# --- the run ----------------------------------------------------------------------
+
+
+class Interrupted(Exception):
+    """SIGINT or SIGTERM stopped the run; latest.ckpt holds the step it stopped at."""
+
+    def __init__(self, step: int, out: Path) -> None:
+        super().__init__(f"interrupted at step {step}")
+        self.step = step
+        self.out = out
+
+
+@dataclass
+class PolicyRun:
+    """What a run did."""
+
+    out: Path
+    steps: int
+    seconds: float
+    resumed_from: int
+    best: dict[str, Any]
+    metrics: dict[str, float]
+    latest: Path
+    best_path: Path | None
+    samples: int
+    val_samples: int
+    world: int = 1
+    steps_per_second: float = 0.0
+
+
+def _terms(scalars: dict[str, float]) -> dict[str, str]:
+    shown = {"L_h": scalars.get("hierarchy", 0.0)}
+    for key, value in scalars.items():
+        if key.startswith("subtask/"):
+            shown[key.split("/", 1)[1]] = value
+    shown["action"] = scalars.get("action", 0.0)
+    return {key: f"{value:.3g}" for key, value in shown.items()}
+
+
+def build_policy(hierarchy: Hierarchy, config: RunConfig, init_from: str | None = None
+                 ) -> tuple[Any, Any]:
+    """(model, reuse plan or None) for the run's config."""
+    from compiler.lower import lower
+    from compiler.run import resolve_model_config, start_model
+
+    if config.baseline == "image-bc":
+        from compiler.baselines import build_image_bc
+
+        if init_from is not None:
+            raise ConfigError("--init-from applies to AutoMA and ModAttn, not to Image-BC")
+        plan = lower(hierarchy, "none")
+        return build_image_bc(plan, config.image_bc), None
+    started = start_model(
+        hierarchy, config.mask, resolve_model_config(config.model), init_from  # type: ignore
+    )
+    return started.model, started.reuse
+
+
+def save_weights(path: Path, model: Any, config: RunConfig, info: Any, step: int,
+                 metrics: dict[str, float], reuse: Any = None) -> None:
+    """latest/best in the checkpoint format (Image-BC: the baseline framing)."""
+    from compiler.checkpoint import save_checkpoint
+
+    if config.baseline == "image-bc":
+        from compiler.baselines import save_baseline
+
+        plan = model.plan
+        save_baseline(
+            path, model,
+            hierarchy={"name": plan.hierarchy, "hash": plan.hash,
+                       "canonical_text": plan.canonical_text},
+            training=config.train.to_dict(), dataset=info.model_dump(mode="json"), step=step,
+            metrics=metrics,
+        )
+        return
+    save_checkpoint(path, model, training=config.train, dataset=info, step=step,
+                    metrics=metrics, reuse=reuse)
+
+
+def load_weights(path: Path, model: Any) -> int:
+    """Load weights written by `save_weights` into `model`; return their step."""
+    from compiler.baselines import is_baseline_file, load_baseline
+    from compiler.checkpoint import read_checkpoint
+
+    if is_baseline_file(path):
+        trained, meta = load_baseline(path)
+        model.load_state_dict(trained.state_dict())
+        return int(meta.get("step", 0))
+    checkpoint = read_checkpoint(path)
+    model.load_state_dict(checkpoint.tensors, strict=True)
+    return checkpoint.meta.step
+
+
+def train_policy(
+    hierarchy: Hierarchy,
+    dataset: str | Path,
+    config: RunConfig,
+    out: Path,
+    *,
+    resume: bool = False,
+    init_from: str | None = None,
+    progress: bool = True,
+    stop_after: int | None = None,
+) -> PolicyRun:
+    """Train `hierarchy` on a robot dataset into `out` (see the module docstring)."""
+    from automa_robot.policy_data import RobotSource
+    from compiler.training import Trainer
+
+    world = init_world()
+    out = Path(out)
+    config_path = out / CONFIG_FILE
+    record: dict[str, Any]
+    if resume:
+        if not config_path.exists() or not (out / "latest.ckpt").exists():
+            raise ConfigError(
+                f"cannot resume: `{out}` has no {CONFIG_FILE} and latest.ckpt; "
+                "start the run without --resume"
+            )
+        record = json.loads(config_path.read_text(encoding="utf-8"))
+        config = config_from_dict(record["config"], str(config_path))
+        if record["hierarchy"]["hash"] != hierarchy.hash:
+            raise ConfigError(
+                f"cannot resume: `{out}` trained `{record['hierarchy']['name']}` "
+                f"({record['hierarchy']['hash'][:12]}), not this hierarchy; use another --out"
+            )
+        dataset = record["dataset"]
+        init_from = record.get("init_from")
+    elif (out / "latest.ckpt").exists():
+        raise ConfigError(
+            f"`{out}` already holds a run; continue it with --resume or choose another --out"
+        )
+    run_config = config.effective()
+    threads = run_config.train.threads or 2
+    torch.set_num_threads(max(1, threads // world.size))
+    model, reuse = build_policy(hierarchy, run_config, init_from)
+    source = RobotSource(
+        dataset, hierarchy, model.plan, labels=run_config.data.labels,
+        val_fraction=run_config.data.val_fraction, split_seed=run_config.data.split_seed,
+        max_demos=run_config.data.max_demos,
+    )
+    info = source.info()
+    train_demos, val_demos = source.training(), source.held_out()
+    image_bc = run_config.baseline == "image-bc"
+    batches = BatchPlan(model.plan, train_demos, run_config, world, action_only=image_bc)
+    batches(0)  # data that does not fit the plan fails before anything is written
+    trainer = Trainer(model, dataclasses.replace(run_config.train, threads=None))
+    if world.size > 1:
+        from torch.nn.parallel import DistributedDataParallel
+
+        trainer.model = DistributedDataParallel(  # type: ignore[assignment]
+            model, find_unused_parameters=True, broadcast_buffers=False
+        )
+
+    best: dict[str, Any] = {"metric": "action_l1", "value": None, "step": None}
+    start = 0
+    if resume:
+        start = load_weights(out / "latest.ckpt", model)
+        tensors, meta = load_state(_state_path(out, start))
+        if meta.get("config_sha256") != config_digest(config):
+            raise ConfigError(f"cannot resume: the state in `{out}` is for another config")
+        trainer.optimizer.load_state_dict(optimizer_state(tensors, meta))
+        torch.set_rng_state(tensors["rng.torch"])
+        trainer.step_count = start
+        best = meta.get("best", best)
+    elif world.main:
+        out.mkdir(parents=True, exist_ok=True)
+        record = {
+            "hierarchy": {"name": hierarchy.name, "hash": hierarchy.hash},
+            "dataset": str(dataset),
+            "init_from": init_from,
+            "config": config.to_dict(),
+            "effective": run_config.to_dict(),
+            "world_size": world.size,
+            "data": {"samples": len(train_demos), "val_samples": len(source._val),
+                     "train_demos": len(source.train_records),
+                     "val_demos": len(source.val_records)},
+        }
+        atomic_write_text(config_path, json.dumps(record, indent=2) + "\n")
+        atomic_write_text(out / "hierarchy.hier", hierarchy_text(model))
+
+    log = _open_log(out, start) if world.main else None
+    bar = None
+    if progress and world.main:
+        from tqdm import tqdm
+
+        label = run_config.baseline or hierarchy.name
+        bar = tqdm(total=run_config.train.steps, initial=start, desc=label, unit="step",
+                   file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
+    metrics: dict[str, float] = {}
+    step = start
+
+    def save(at: int) -> None:
+        if not world.main:
+            return
+        extra = {"config_sha256": config_digest(config), "best": best}
+        save_state(out, at, trainer.optimizer, extra)
+        save_weights(out / "latest.ckpt", model, run_config, info, at, metrics, reuse)
+        for old in (out / "state").glob("step_*.safetensors"):
+            if old != _state_path(out, at):
+                old.unlink(missing_ok=True)
+        if log is not None:
+            log.flush()
+
+    def evaluate(at: int) -> None:
+        nonlocal metrics
+        if not world.main:
+            return
+        from automa_robot.policy_data import validation_metrics
+
+        metrics = validation_metrics(model, val_demos)
+        if log is not None:
+            log.write(json.dumps({"step": at, "eval": metrics}) + "\n")
+            log.flush()
+        if best["value"] is None or metrics["action_l1"] < best["value"]:
+            best.update(value=metrics["action_l1"], step=at)
+            save_weights(out / "best.ckpt", model, run_config, info, at, metrics, reuse)
+
+    previous = _signals()
+    begin = time.perf_counter()
+    try:
+        for step in range(start + 1, run_config.train.steps + 1):
+            scalars = trainer.step(batches(step - 1))
+            if log is not None:
+                lr = trainer.optimizer.param_groups[0]["lr"]
+                log.write(json.dumps({"step": step, **scalars, "lr": lr}) + "\n")
+            if bar is not None:
+                bar.set_postfix(_terms(scalars), refresh=False)
+                bar.update(1)
+            if run_config.eval_every and step % run_config.eval_every == 0:
+                evaluate(step)
+            if run_config.save_every and step % run_config.save_every == 0:
+                save(step)
+            if stop_after is not None and step >= stop_after:
+                break
+        if not (run_config.eval_every and step % run_config.eval_every == 0) or not metrics:
+            evaluate(step)
+        save(step)
+    except KeyboardInterrupt:
+        if world.main and step > start:
+            save(step)
+        raise Interrupted(step, out) from None
+    finally:
+        _restore(previous)
+        if bar is not None:
+            bar.close()
+        if log is not None:
+            log.close()
+    seconds = time.perf_counter() - begin
+    result = PolicyRun(
+        out=out, steps=step, seconds=seconds, resumed_from=start, best=best, metrics=metrics,
+        latest=out / "latest.ckpt", best_path=out / "best.ckpt" if best["step"] else None,
+        samples=len(train_demos), val_samples=len(source._val), world=world.size,
+        steps_per_second=(step - start) / seconds if seconds > 0 else 0.0,
+    )
+    if world.main:
+        summary = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(result).items()}
+        summary["hierarchy"] = hierarchy.name
+        summary["baseline"] = run_config.baseline
+        atomic_write_text(out / "run.json", json.dumps(summary, indent=2) + "\n")
+    if world.size > 1:
+        import torch.distributed as dist
+
+        dist.barrier()
+    return result
+
+
+def hierarchy_text(model: Any) -> str:
+    """The canonical text of the hierarchy the model was compiled from."""
+    return model.plan.canonical_text
+
+
+def _open_log(out: Path, start: int) -> Any:
+    """log.jsonl, cut back to `start` when resuming (so it reads as one uninterrupted run)."""
+    path = out / "log.jsonl"
+    kept: list[str] = []
+    if start and path.exists():
+        for line in path.read_text(encoding="utf-8").splitlines():
+            try:
+                if int(json.loads(line)["step"]) <= start:
+                    kept.append(line)
+            except (ValueError, KeyError, TypeError):
+                break  # a line cut short by the kill
+    atomic_write_text(path, "".join(line + "\n" for line in kept))
+    return path.open("a", encoding="utf-8")
+
+
+def _signals() -> Any:
+    """SIGTERM behaves like Ctrl-C: the run saves its step and stops."""
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    try:
+        return signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        return None
+
+
+def _restore(previous: Any) -> None:
+    if previous is not None:
+        signal.signal(signal.SIGTERM, previous)
