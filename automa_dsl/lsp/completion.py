@@ -162,6 +162,8 @@ def dependents(name: str, declared: list[Declared]) -> set[str]:
 def blank_strings_and_comments(line: str) -> tuple[str, bool]:
     """The line with string contents blanked and its comment cut; and whether it ends inside
     a string or a comment (so the end of the line is not code)."""
+    if '"' not in line and "#" not in line:
+        return line, False
     out: list[str] = []
     in_string = False
     index = 0
