@@ -241,7 +241,7 @@ def latency(name: str, width: int, heads: int, calls: int) -> dict[str, dict[str
 def child(kind: str, name: str, width: int, heads: int, batch_size: int, threads: int) -> None:
     """Run one workload and print its peak RSS in MB (the parent reads it)."""
     torch.set_num_threads(threads)
-    baseline = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    baseline = _high_water_mb()
     plan, config, batches = _setup(
         name, width, heads, batch_size if kind.startswith("train") else 1
     )
@@ -259,8 +259,23 @@ def child(kind: str, name: str, width: int, heads: int, batch_size: int, threads
         with torch.no_grad():
             for _ in range(20):
                 model(batches[0].inputs)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    print(json.dumps({"peak_mb": peak / 1024.0, "before_model_mb": baseline / 1024.0}))
+    print(json.dumps({"peak_mb": _high_water_mb(), "before_model_mb": baseline}))
+
+
+def _high_water_mb() -> float:
+    """Peak resident memory of this process in MB.
+
+    VmHWM starts afresh at exec; getrusage's ru_maxrss would carry the parent's peak
+    over a fork.
+    """
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def peak_memory(name: str, width: int, heads: int, batch_size: int, threads: int) -> dict:

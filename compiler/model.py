@@ -196,7 +196,7 @@ class PlanModel(nn.Module):
 
         index = {name: i for i, name in enumerate(module_names)}
         self._module_index = index
-        self._input_tokens = plan.input_token_count
+        module_sources = {m.name: m.module_sources for m in plan.modules}
         kinds = [
             _KIND_INDEX[f"input:{item.type.kind}"]
             for item in plan.inputs
@@ -219,7 +219,7 @@ class PlanModel(nn.Module):
             pairs = [
                 (module, source)
                 for module in layer.active
-                for source in plan.module(module).module_sources
+                for source in module_sources[module]
             ]
             self._layer_specs.append((name, list(layer.active), pairs))
 
