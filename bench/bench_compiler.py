@@ -177,6 +177,11 @@ def throughput(
     variants["modular (L_h + L_sub + action)"] = Trainer(
         full, TrainConfig(steps=10**6, batch_size=batch_size)
     ).step
+    # Without a mask every layer reads every token: no columns are pruned.
+    soft = build_model(lower(load(HIERARCHIES[name]), "soft"), config)
+    variants["modular, soft mask (L_h + L_sub + action)"] = Trainer(
+        soft, TrainConfig(steps=10**6, batch_size=batch_size)
+    ).step
     dense = DenseTransformer(plan, config)
     dense_optimizer = torch.optim.AdamW(dense.parameters(), lr=3e-4)
     variants["dense transformer (action loss)"] = lambda b: _dense_step(dense, dense_optimizer, b)
@@ -350,7 +355,7 @@ def main() -> int:
     )
     for label, rate in result["samples_per_second"].items():  # type: ignore[union-attr]
         ratio = result["ratio_to_dense"][label]  # type: ignore[index]
-        print(f"  {label:<34} {rate:>8.0f} samples/s   {ratio:>5.2f}x dense")
+        print(f"  {label:<44} {rate:>8.0f} samples/s   {ratio:>5.2f}x dense")
     report["throughput"] = result
 
     timings = latency("synthetic", args.width, args.heads, calls=100 if args.quick else 500)

@@ -217,9 +217,7 @@ class PlanModel(nn.Module):
             self.register_buffer(f"_columns_{name}", columns, persistent=False)
             self.register_buffer(f"_mask_{name}", mask[:, columns], persistent=False)
             pairs = [
-                (module, source)
-                for module in layer.active
-                for source in module_sources[module]
+                (module, source) for module in layer.active for source in module_sources[module]
             ]
             self._layer_specs.append((name, list(layer.active), pairs))
 

@@ -213,5 +213,7 @@ def test_the_package_exports_the_model_api_lazily() -> None:
         "from compiler import build_model, ModelConfig, Trainer, compute_losses, make_batch\n"
         "print('torch' in sys.modules)\n"
     )
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    )
     assert result.stdout.split() == ["False", "True"]
