@@ -1,0 +1,448 @@
+"""Closed-loop evaluation of a trained policy in robosuite.
+
+`Policy` loads a checkpoint (AutoMA / ModAttn: `compiler.checkpoint`; Image-BC:
+`compiler.baselines`) and turns live observations into actions exactly the way
+`automa_robot.policy_data` turned recorded ones into training samples: the same input
+bindings, the same canonical end-effector pose, the same normalisation stats (read from
+the checkpoint). No language or vision foundation model runs here: the instruction goes
+through the policy's own text encoder (frozen MiniLM or the learned fallback) and
+nothing else.
+
+`evaluate_policy` runs trials with seeds from a stream disjoint from the training
+demos' seeds (checked against the seeds recorded in the checkpoint), writes one JSON
+line per trial, optionally a GIF per trial with each localiser's attention drawn on the
+frame, and reports the success rate with a 95% Wilson interval and the policy's
+milliseconds per control step.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from automa_robot.policy_data import EEF_POSE_KEY, canonical_pose, z_parameters
+
+# Evaluation seeds come from this stream; training demos use `collect`'s streams.
+EVAL_STREAM = 7_000_001
+LOCALISER_COLOURS = ((255, 64, 64), (64, 160, 255), (255, 200, 0), (80, 220, 120))
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval of a success rate (95% for z = 1.96)."""
+    if trials == 0:
+        return 0.0, 1.0
+    p = successes / trials
+    denominator = 1.0 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denominator
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denominator
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+class PolicyError(ValueError):
+    """A checkpoint that cannot drive a rollout: one line with a fix."""
+
+
+class Policy:
+    """A trained policy with everything it needs to act on live observations."""
+
+    def __init__(self, model: Any, dataset: Any, kind: str, path: str) -> None:
+        import torch
+
+        self.model = model.eval()
+        self.plan = model.plan
+        self.kind = kind
+        self.path = path
+        self.dataset = dataset
+        details = dataset.details if dataset is not None else {}
+        if details.get("kind") != "robot":
+            raise PolicyError(
+                f"`{path}` was not trained on a robot dataset ({getattr(dataset, 'source', '?')}"
+                "); train it with `automa train X.hier --data DATASET`"
+            )
+        self.details = details
+        self.bindings: dict[str, str] = details["bindings"]["inputs"]
+        self.stats = dataset.normalisation
+        self.action_mean, self.action_std = z_parameters(self.stats["action"])
+        self.localisers = [
+            head.module for head in self.plan.heads
+            if head.type == "point2d"
+            and any(self.plan.input(s).type.kind == "image"
+                    for s in self.plan.module(head.module).sources
+                    if s in {i.name for i in self.plan.inputs})
+        ]
+        self._torch = torch
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Policy:
+        """Read a checkpoint written by `automa train --data`."""
+        from compiler.baselines import BaselineCheckpointError, is_baseline_file, load_baseline
+        from compiler.checkpoint import CheckpointError, DatasetInfo, read_checkpoint
+
+        name = os.fspath(path)
+        if is_baseline_file(name):
+            try:
+                model, meta = load_baseline(name)
+            except BaselineCheckpointError as error:
+                raise PolicyError(str(error)) from None
+            dataset = DatasetInfo.model_validate(meta["dataset"])
+            return cls(model, dataset, "image-bc", name)
+        try:
+            checkpoint = read_checkpoint(name)
+            model = checkpoint.build_model()
+        except CheckpointError as error:
+            raise PolicyError(str(error)) from None
+        kind = "modattn" if checkpoint.plan.mask_mode == "none" else "automa"
+        return cls(model, checkpoint.meta.dataset, kind, name)
+
+    # -- observations -> inputs -----------------------------------------------------
+    def inputs(self, obs: dict[str, Any], instruction: str, task_env: Any) -> dict[str, Any]:
+        """The model's inputs (batch of one) for the current observation."""
+        torch = self._torch
+        found: dict[str, Any] = {}
+        for item in self.plan.inputs:
+            key = self.bindings[item.name]
+            kind = item.type.kind
+            if kind == "text":
+                found[item.name] = [instruction]
+            elif kind == "image":
+                image = np.ascontiguousarray(obs[key].transpose(2, 0, 1))[None]
+                size = (item.type.height, item.type.width)  # type: ignore[union-attr]
+                tensor = torch.from_numpy(image)
+                if tuple(tensor.shape[2:]) != size:
+                    mode = "area" if size[0] < tensor.shape[2] else "bilinear"
+                    tensor = torch.nn.functional.interpolate(
+                        tensor.float(), size=size, mode=mode
+                    ).round().clamp(0, 255).to(torch.uint8)
+                found[item.name] = tensor
+            else:
+                if key == EEF_POSE_KEY:
+                    value = canonical_pose(eef_pose(task_env, obs))
+                else:
+                    value = np.asarray(obs["object-state" if key == "object" else key])
+                mean, std = z_parameters(self.stats[f"obs/{item.name}"])
+                found[item.name] = torch.from_numpy(
+                    ((value.astype(np.float32) - mean) / std)[None].astype(np.float32)
+                )
+        return found
+
+    def act(self, obs: dict[str, Any], instruction: str, task_env: Any,
+            attention: bool = False) -> tuple[np.ndarray, dict[str, Any]]:
+        """(action in the env's units, extras: attention maps and localiser points)."""
+        torch = self._torch
+        inputs = self.inputs(obs, instruction, task_env)
+        with torch.no_grad():
+            output = self.model(inputs, need_attention=attention and self.kind != "image-bc")
+        action = output.predictions[self.plan.output][0].numpy()[: len(self.action_mean)]
+        action = np.clip(action * self.action_std + self.action_mean, -1.0, 1.0)
+        extras: dict[str, Any] = {}
+        if attention and self.kind != "image-bc":
+            extras["attention"] = {m: self.attention_map(output, m) for m in self.localisers}
+            extras["points"] = {
+                m: output.predictions[m][0].numpy().tolist() for m in self.localisers
+                if m in output.predictions
+            }
+        return action, extras
+
+    def attention_map(self, output: Any, module: str) -> np.ndarray | None:
+        """A localiser's attention over its image's patches (mean over heads), rows x cols."""
+        weights = output.attention.get(module)
+        if weights is None:
+            return None
+        image = next(
+            self.plan.input(s) for s in self.plan.module(module).sources
+            if s in {i.name for i in self.plan.inputs}
+            and self.plan.input(s).type.kind == "image"
+        )
+        rows, columns = image.type.grid  # type: ignore[union-attr]
+        block = weights[0, :, image.start : image.start + image.count].mean(0)
+        return block.reshape(rows, columns).numpy()
+
+
+def eef_pose(task_env: Any, obs: dict[str, Any]) -> np.ndarray:
+    """The 7-wide pose `collect` records as obs/robot0_eef_pose: site position, site
+    rotation as axis-angle, finger opening (automa_robot.episode._Recorder.observe)."""
+    from scipy.spatial.transform import Rotation
+
+    env = task_env.env
+    robot = env.robots[0]
+    site = robot.eef_site_id[robot.arms[0]]
+    position = np.array(env.sim.data.site_xpos[site])
+    rotation = Rotation.from_matrix(np.array(env.sim.data.site_xmat[site]).reshape(3, 3))
+    opening = float(np.abs(obs["robot0_gripper_qpos"]).sum())
+    return np.concatenate([position, rotation.as_rotvec(), [opening]]).astype(np.float32)
+
+
+# -- drawing ----------------------------------------------------------------------------
+
+
+def draw_attention(frame: np.ndarray, extras: dict[str, Any], scale: int = 3,
+                   caption: str | None = None) -> np.ndarray:
+    """The frame upscaled, each localiser's attention as a tinted heat map, its point as a
+    ring, and an optional caption band."""
+    from PIL import Image, ImageDraw
+
+    height, width = frame.shape[:2]
+    base = np.asarray(
+        Image.fromarray(frame).resize((width * scale, height * scale), Image.NEAREST)
+    ).astype(np.float32)
+    maps = extras.get("attention") or {}
+    for index, heat in enumerate(maps.values()):
+        if heat is None:
+            continue
+        colour = np.asarray(LOCALISER_COLOURS[index % len(LOCALISER_COLOURS)], np.float32)
+        # Relative to the map's own range: uniform attention draws nothing.
+        spread = float(heat.max() - heat.min())
+        relative = (heat - heat.min()) / spread if spread > 1e-6 else np.zeros_like(heat)
+        mask = np.asarray(
+            Image.fromarray((relative * 255).astype(np.uint8)).resize(
+                (width * scale, height * scale), Image.BILINEAR
+            ),
+            dtype=np.float32,
+        )[..., None] / 255.0
+        base = base * (1 - 0.55 * mask) + colour * 0.55 * mask
+    image = Image.fromarray(base.clip(0, 255).astype(np.uint8))
+    pen = ImageDraw.Draw(image)
+    for index, (module, point) in enumerate((extras.get("points") or {}).items()):
+        colour = LOCALISER_COLOURS[index % len(LOCALISER_COLOURS)]
+        x, y = (point[0] + 0.5) * scale, (point[1] + 0.5) * scale
+        r = 2.5 * scale
+        pen.ellipse([x - r - 1, y - r - 1, x + r + 1, y + r + 1], outline=(0, 0, 0), width=2)
+        pen.ellipse([x - r, y - r, x + r, y + r], outline=colour, width=2)
+        pen.text((x + r + 2, y - r - 2), module, fill=colour)
+    out = np.asarray(image)
+    if caption:
+        band = Image.new("RGB", (out.shape[1], 14), (255, 255, 255))
+        ImageDraw.Draw(band).text((3, 1), caption, fill=(0, 0, 0))
+        out = np.concatenate([np.asarray(band), out], axis=0)
+    return out
+
+
+def save_gif(path: Path, frames: list[np.ndarray], fps: int = 10) -> None:
+    """An animated GIF (Pillow; no ffmpeg needed), written atomically."""
+    import io
+
+    from PIL import Image
+
+    from automa_dsl.files import atomic_write_bytes
+
+    images = [Image.fromarray(f) for f in frames]
+    buffer = io.BytesIO()
+    images[0].save(buffer, format="GIF", save_all=True, append_images=images[1:],
+                   duration=int(1000 / fps), loop=0)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+# -- trials -----------------------------------------------------------------------------
+
+
+@dataclass
+class Trial:
+    """One closed-loop episode."""
+
+    trial: int
+    seed: int
+    instruction: str
+    success: bool
+    steps: int
+    seconds: float
+    policy_ms: float  # mean per control step
+    video: str | None = None
+
+
+@dataclass
+class EvalReport:
+    """What an evaluation found."""
+
+    checkpoint: str
+    kind: str
+    task: str
+    robot: str
+    trials: int
+    successes: int
+    success_rate: float
+    wilson_95: tuple[float, float]
+    policy_ms_per_step: float
+    policy_ms_p95: float
+    env_steps: int
+    seconds: float
+    seed_stream: int
+    trial_log: str | None
+    videos: list[str] = field(default_factory=list)
+
+    def as_json(self) -> dict[str, Any]:
+        """JSON-ready."""
+        return asdict(self)
+
+
+def trial_seeds(count: int, base: int, exclude: set[int]) -> list[int]:
+    """`count` episode seeds from the evaluation stream, none of them a training seed."""
+    from automa_robot.collect import episode_seed
+
+    seeds, index = [], 0
+    while len(seeds) < count:
+        seed = episode_seed(EVAL_STREAM + base, index)
+        index += 1
+        if seed not in exclude:
+            seeds.append(seed)
+    return seeds
+
+
+_worker: dict[str, Any] = {}
+
+
+def _init(checkpoint: str, task: str, robot: str, image: int, camera: str, threads: int
+          ) -> None:
+    import torch
+
+    from automa_robot.tasks import TaskEnv
+
+    torch.set_num_threads(threads)
+    _worker["policy"] = Policy.load(checkpoint)
+    _worker["warm"] = False
+    _worker["env"] = TaskEnv(task, robot, image, camera)
+
+
+def run_trial(index: int, seed: int, video_dir: str | None, max_steps: int | None = None
+              ) -> tuple[Trial, list[np.ndarray]]:
+    """One episode in this process's env; returns the trial and (with video) its frames."""
+    policy: Policy = _worker["policy"]
+    task_env = _worker["env"]
+    episode = task_env.reset(seed)
+    if not _worker.get("warm"):
+        # The first call loads and caches the text encoder; keep it out of the timings.
+        policy.act(task_env.last_obs, episode.instruction, task_env, attention=True)
+        _worker["warm"] = True
+    limit = max_steps or task_env.spec.max_steps
+    image_key = f"{task_env.camera}_image"
+    frames: list[np.ndarray] = []
+    timings: list[float] = []
+    success = False
+    begin = time.perf_counter()
+    steps = 0
+    for steps in range(1, limit + 1):
+        obs = task_env.last_obs
+        started = time.perf_counter()
+        action, extras = policy.act(obs, episode.instruction, task_env,
+                                    attention=video_dir is not None)
+        timings.append((time.perf_counter() - started) * 1000.0)
+        if video_dir is not None and image_key in obs:
+            frames.append(draw_attention(obs[image_key], extras,
+                                         caption=f"{episode.instruction}  t={steps - 1}"))
+        task_env.step(action)
+        if task_env.success():
+            success = True
+            break
+    if video_dir is not None and image_key in task_env.last_obs:
+        last = draw_attention(task_env.last_obs[image_key], {},
+                              caption=f"{'success' if success else 'failure'} t={steps}")
+        frames.extend([last] * 5)
+    video = None
+    if video_dir is not None and frames:
+        path = Path(video_dir) / f"trial_{index:03d}_{'ok' if success else 'fail'}.gif"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_gif(path, frames)
+        video = str(path)
+    trial = Trial(index, seed, episode.instruction, success, steps,
+                  time.perf_counter() - begin, float(np.mean(timings)), video)
+    return trial, frames
+
+
+def _pool_trial(job: tuple[int, int, str | None, int | None]) -> tuple[Trial, list[float]]:
+    index, seed, video_dir, max_steps = job
+    trial, _ = run_trial(index, seed, video_dir, max_steps)
+    return trial, [trial.policy_ms]
+
+
+def evaluate_policy(
+    checkpoint: str,
+    task: str,
+    trials: int,
+    *,
+    robot: str | None = None,
+    video_dir: str | None = None,
+    videos: int | None = None,
+    trial_log: str | None = None,
+    seed: int = 0,
+    workers: int = 1,
+    threads: int = 2,
+    max_steps: int | None = None,
+    on_trial: Any = None,
+    keep_frames: bool = False,
+) -> tuple[EvalReport, list[Trial], list[np.ndarray]]:
+    """Run `trials` episodes of `task` with the policy in `checkpoint`."""
+    from automa_robot.tasks import task_spec
+
+    policy = Policy.load(checkpoint)  # fail early, in this process, on a bad checkpoint
+    task_spec(task)
+    details = policy.details
+    robot = robot or details.get("robot", "Panda")
+    image = int(details.get("image_size", 128))
+    camera = details.get("camera", "agentview")
+    exclude = {int(s) for s in details.get("demo_seeds", [])}
+    seeds = trial_seeds(trials, seed, exclude)
+    with_video = set(range(trials if videos is None else min(videos, trials))) \
+        if video_dir else set()
+    jobs = [(i, s, video_dir if i in with_video else None, max_steps)
+            for i, s in enumerate(seeds)]
+    results: list[Trial] = []
+    first_frames: list[np.ndarray] = []
+    log = None
+    if trial_log:
+        Path(trial_log).parent.mkdir(parents=True, exist_ok=True)
+        log = open(trial_log, "w", encoding="utf-8")  # noqa: SIM115
+    begin = time.perf_counter()
+
+    def record(trial: Trial) -> None:
+        results.append(trial)
+        if log is not None:
+            log.write(json.dumps(asdict(trial)) + "\n")
+            log.flush()
+        if on_trial is not None:
+            on_trial(trial, results)
+
+    try:
+        if workers <= 1:
+            _init(checkpoint, task, robot, image, camera, threads)
+            try:
+                for job in jobs:
+                    trial, frames = run_trial(*job)
+                    if keep_frames and not first_frames and frames:
+                        first_frames = frames
+                    record(trial)
+            finally:
+                _worker["env"].close()
+        else:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            context = multiprocessing.get_context("spawn")
+            per = max(1, threads // workers)
+            with ProcessPoolExecutor(workers, mp_context=context, initializer=_init,
+                                     initargs=(checkpoint, task, robot, image, camera, per)
+                                     ) as pool:
+                for trial, _ in pool.map(_pool_trial, jobs):
+                    record(trial)
+    finally:
+        if log is not None:
+            log.close()
+    results.sort(key=lambda t: t.trial)
+    successes = sum(t.success for t in results)
+    timings = [t.policy_ms for t in results]
+    report = EvalReport(
+        checkpoint=str(checkpoint), kind=policy.kind, task=task, robot=robot, trials=len(results),
+        successes=successes, success_rate=successes / max(1, len(results)),
+        wilson_95=wilson_interval(successes, len(results)),
+        policy_ms_per_step=float(np.mean(timings)) if timings else 0.0,
+        policy_ms_p95=float(np.percentile(timings, 95)) if timings else 0.0,
+        env_steps=sum(t.steps for t in results), seconds=time.perf_counter() - begin,
+        seed_stream=EVAL_STREAM + seed, trial_log=trial_log,
+        videos=[t.video for t in results if t.video],
+    )
+    return report, results, first_frames

@@ -1,0 +1,98 @@
+"""The full path on a tiny budget: collect -> train -> eval -> inspect, files real and readable."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tests.train.conftest import LIFT, TINY, automa
+
+
+@pytest.fixture(scope="module")
+def trained(lift_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "lift"
+    status = automa("train", str(LIFT), "--data", str(lift_data), "--steps", "4",
+                    "--batch-size", "4", "--eval-every", "2", "--save-every", "2",
+                    "--out", str(out), "--quiet", *TINY)
+    assert status == 0
+    return out
+
+
+def test_train_writes_a_readable_run(trained: Path) -> None:
+    from automa_robot.policy_train import config_from_dict
+    from compiler.checkpoint import read_checkpoint
+
+    for name in ("config.json", "log.jsonl", "latest.ckpt", "best.ckpt", "run.json",
+                 "hierarchy.hier"):
+        assert (trained / name).stat().st_size > 0, name
+    latest = read_checkpoint(trained / "latest.ckpt")
+    assert latest.meta.step == 4
+    assert latest.meta.dataset is not None
+    details = latest.meta.dataset.details
+    assert details["kind"] == "robot" and len(details["val_demos"]) == 1
+    assert details["bindings"]["resize"] == {"Image": [128, 128]}
+    assert set(latest.meta.dataset.normalisation) >= {"action", "obs/EE"}
+    assert read_checkpoint(trained / "best.ckpt").meta.step in (2, 4)
+    record = json.loads((trained / "config.json").read_text())
+    config = config_from_dict(record["config"])
+    assert config.train.steps == 4 and config.model.width == 32
+    lines = [json.loads(line) for line in (trained / "log.jsonl").read_text().splitlines()]
+    steps = [line["step"] for line in lines if "eval" not in line]
+    assert steps == [1, 2, 3, 4]
+    assert {"hierarchy", "action", "subtask/RedLoc", "subtask/Arm"} <= set(lines[0])
+    assert [line["step"] for line in lines if "eval" in line] == [2, 4]
+    assert list((trained / "state").iterdir()) == [trained / "state" / "step_00000004.safetensors"]
+
+
+def test_eval_writes_trials_and_a_video(trained: Path, capsys: pytest.CaptureFixture) -> None:
+    from PIL import Image
+
+    videos = trained / "videos"
+    status = automa("eval", str(trained / "latest.ckpt"), "--trials", "1", "--max-steps", "3",
+                    "--video", str(videos), "--quiet", "--json")
+    assert status == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["trials"] == 1 and report["task"] == "lift"
+    low, high = report["wilson_95"]
+    assert 0.0 <= low <= report["success_rate"] <= high <= 1.0
+    assert report["policy_ms_per_step"] > 0
+    trial = json.loads((trained / "eval_lift.jsonl").read_text().splitlines()[0])
+    assert trial["steps"] <= 3 and trial["seed"] not in _demo_seeds(trained)
+    gif = Image.open(report["videos"][0])
+    assert gif.n_frames >= 3 and gif.size[0] == 64 * 3
+
+
+def test_inspect_reports_table_three(trained: Path, lift_data: Path,
+                                     capsys: pytest.CaptureFixture) -> None:
+    status = automa("inspect", str(trained / "latest.ckpt"), "--data", str(lift_data), "--json")
+    assert status == 0
+    report = json.loads(capsys.readouterr().out)
+    assert set(report["category"]) == {"Object"}
+    assert 0.0 <= report["category"]["Object"]["accuracy"] <= 1.0
+    loc = report["point2d"]["RedLoc"]
+    assert loc["mean_px"] >= 0 and loc["sd_px"] >= 0 and loc["samples"] > 0
+    assert report["end_effector"]["Arm"]["mean_cm"] >= 0
+
+
+def test_baselines_train_and_load(lift_data: Path, tmp_path: Path) -> None:
+    from automa_robot.rollout import Policy
+
+    for baseline in ("modattn", "image-bc"):
+        out = tmp_path / baseline
+        extra = ["--batch-size", "2", "--steps", "2"]
+        status = automa("train", str(LIFT), "--data", str(lift_data), "--baseline", baseline,
+                        "--out", str(out), "--quiet", *extra, *TINY)
+        assert status == 0, baseline
+        policy = Policy.load(out / "latest.ckpt")
+        assert policy.kind == baseline
+        if baseline == "modattn":
+            assert policy.plan.mask_mode == "none"
+
+
+def _demo_seeds(run: Path) -> set[int]:
+    from compiler.checkpoint import read_checkpoint
+
+    meta = read_checkpoint(run / "latest.ckpt").meta
+    return set(meta.dataset.details["demo_seeds"])
