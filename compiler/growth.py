@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from automa_dsl.model import ImageType
 from compiler.batch import Demos
 from compiler.synthetic import BACKGROUND, PALETTE, SyntheticConfig
 
@@ -186,6 +187,7 @@ class StageResult:
     metrics: dict[str, float]
     curve: list[tuple[int, float, float]]  # (step, success, mean action error in px)
     reuse: dict[str, int] | None
+    image_contrast: dict[str, float] | None = None  # parents only: see `image_contrast`
 
 
 @dataclass(frozen=True)
@@ -195,6 +197,39 @@ class _Planned:
     freeze_image: bool  # the ablation: `Image freeze` in place of the file's Image rule
     budget: bool  # train the full parent budget (the next stage grows from it)
     cap: int
+
+
+def image_contrast(model: PlanModel, samples: int = 64, seed: int = 7) -> dict[str, float]:
+    """How far, per colour, the image encoder's token of a square's patch is from the background's.
+
+    The mean distance over `samples` four-colour images; a colour the encoder barely
+    answers is nearly invisible to every localiser that reads a frozen copy of it.
+    """
+    import torch
+
+    demos = generate("stack_dist", samples, seed)
+    assert demos.objects is not None
+    image = demos.observations["Image"]
+    encoder = model.inputs["Image"]
+    image_type = model.plan.input("Image").type
+    assert isinstance(image_type, ImageType)
+    patch = image_type.patch
+    columns = image.shape[-1] // patch
+    background = np.empty_like(image)
+    background[:] = np.array(BACKGROUND, dtype=np.uint8)[None, :, None, None]
+    with torch.no_grad():
+        tokens, _ = encoder.encode(torch.from_numpy(image))
+        empty, _ = encoder.encode(torch.from_numpy(background))
+    distance = (tokens - empty).norm(dim=-1)
+    found: dict[str, float] = {}
+    for colour in GROWTH_TASKS["stack_dist"].colours:
+        values = [
+            float(distance[row, int(v) // patch * columns + int(u) // patch])
+            for row, placed in enumerate(demos.objects)
+            for u, v in [placed[colour]]
+        ]
+        found[colour] = round(sum(values) / len(values), 3)
+    return found
 
 
 def growth_runs(config: GrowthConfig) -> list[_Planned]:
@@ -282,8 +317,10 @@ def run_growth(
             ),
             stop=stop,
         )
+        contrast = None
         if planned.budget and run.checkpoint is not None:
             chain[planned.stage] = run.checkpoint
+            contrast = image_contrast(run.model)
         result = StageResult(
             stage=planned.stage,
             start=start,
@@ -297,12 +334,13 @@ def run_growth(
                 for e in run.evaluations
             ],
             reuse=run.reuse.counts() if run.reuse is not None else None,
+            image_contrast=contrast,
         )
         results.append(result)
         report(
             f"{planned.stage:<10} from {start:<7} {variant:<12} threshold at "
             f"{result.steps_to_threshold or 'never':<5} after {run.steps:>4} steps: "
             f"success {run.metrics['success']:.3f}, {run.metrics['action_px']:.2f} px, "
-            f"{run.seconds:.0f} s"
+            f"{run.seconds:.0f} s" + (f"; image contrast {contrast}" if contrast else "")
         )
     return results

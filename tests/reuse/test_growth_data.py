@@ -91,3 +91,11 @@ def test_growth_experiment_plumbing_on_a_tiny_budget(tmp_path) -> None:
     assert frozen is not None and frozen["freeze"] == 1
     for result in results:
         assert [step for step, _, _ in result.curve] == list(range(2, result.steps + 1, 2))
+        # Parents (the runs a stage grows from) record how well their encoder sees each colour.
+        parent = (result.stage, result.start) in {("lift", "scratch"), ("stack", "lift")}
+        if parent and result.variant == "file rules":
+            assert result.image_contrast is not None
+            assert set(result.image_contrast) == {"red", "green", "blue", "yellow"}
+            assert all(value > 0 for value in result.image_contrast.values())
+        else:
+            assert result.image_contrast is None
