@@ -67,14 +67,17 @@ class SyntheticSource:
             raise ValueError("the synthetic training and held-out sets need at least one sample")
         if self.squares is not None and self.task != PICK:
             raise ValueError(f"--squares applies to the `{PICK}` task only")
+        from compiler.synthetic import SyntheticConfig
+
+        # Built now, so that a bad value is reported before anything trains.
+        self._pick = SyntheticConfig(squares=self.squares) if self.squares else SyntheticConfig()
         self._cache: dict[str, Demos] = {}
 
     def _draw(self, count: int, seed: int) -> Demos:
         if self.task == PICK:
-            from compiler.synthetic import SyntheticConfig, generate
+            from compiler.synthetic import generate
 
-            config = SyntheticConfig(squares=self.squares) if self.squares else SyntheticConfig()
-            return generate(count, seed, config)
+            return generate(count, seed, self._pick)
         from compiler.growth import generate as generate_growth
 
         return generate_growth(self.task, count, seed)

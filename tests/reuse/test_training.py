@@ -199,3 +199,24 @@ def test_cli_data_that_does_not_fit_is_one_line(
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith("automa train: error: ") and err.count("\n") == 1
+
+
+@pytest.mark.parametrize(
+    ("flags", "expected"),
+    [
+        (["--synthetic", "pick", "--squares", "9"], "squares=9 needs between 1 and 6"),
+        (["--synthetic", "pick", "--train-size", "0"], "need at least one sample"),
+        (["--synthetic", "lift", "--squares", "2"], "--squares applies to the `pick` task only"),
+        (["--synthetic", "pick", "--width", "30", "--heads", "4"], "use width=32"),
+        (["--synthetic", "pick", "--lr", "5"], "learning_rate must be in (0, 1)"),
+    ],
+)
+def test_cli_bad_flags_are_one_line_before_anything_is_written(
+    flags: list[str], expected: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    argv = ["train", str(LIBRARY / "synthetic.hier"), *flags, "--steps", "1", "--out", str(out)]
+    assert main([*argv, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("automa train: error: ") and expected in err and err.count("\n") == 1
+    assert not out.exists()
