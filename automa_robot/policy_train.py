@@ -559,10 +559,14 @@ def train_policy(
             best.update(value=metrics["action_l1"], step=at)
             save_weights(out / "best.ckpt", model, run_config, info, at, metrics, reuse)
 
-    previous = _signals()
+    stop = _StopFlag()
+    previous = stop.install()
     begin = time.perf_counter()
     try:
         for step in range(start + 1, run_config.train.steps + 1):
+            if stop.raised:
+                step -= 1
+                raise KeyboardInterrupt
             scalars = trainer.step(batches(step - 1))
             if log is not None:
                 lr = trainer.optimizer.param_groups[0]["lr"]
@@ -576,6 +580,8 @@ def train_policy(
                 save(step)
             if stop_after is not None and step >= stop_after:
                 break
+            if stop.raised:
+                raise KeyboardInterrupt
         if not (run_config.eval_every and step % run_config.eval_every == 0) or not metrics:
             evaluate(step)
         save(step)
@@ -584,7 +590,7 @@ def train_policy(
             save(step)
         raise Interrupted(step, out) from None
     finally:
-        _restore(previous)
+        stop.restore(previous)
         if bar is not None:
             bar.close()
         if log is not None:
@@ -628,18 +634,25 @@ def _open_log(out: Path, start: int) -> Any:
     return path.open("a", encoding="utf-8")
 
 
-def _signals() -> Any:
-    """SIGTERM behaves like Ctrl-C: the run saves its step and stops."""
+class _StopFlag:
+    """SIGINT and SIGTERM ask the run to stop after the step in progress, so the state it
+    saves is never half an optimiser update."""
 
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
+    def __init__(self) -> None:
+        self.raised = False
 
-    try:
-        return signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        return None
+    def _handler(self, signum: int, frame: Any) -> None:
+        self.raised = True
 
+    def install(self) -> dict[int, Any]:
+        previous: dict[int, Any] = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                previous[sig] = signal.signal(sig, self._handler)
+            except ValueError:  # not the main thread
+                pass
+        return previous
 
-def _restore(previous: Any) -> None:
-    if previous is not None:
-        signal.signal(signal.SIGTERM, previous)
+    def restore(self, previous: dict[int, Any]) -> None:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

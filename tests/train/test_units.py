@@ -1,0 +1,84 @@
+"""Small pieces: the Wilson interval, the pose canonicalisation, augmentation, configs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+def test_wilson_interval() -> None:
+    from automa_robot.rollout import wilson_interval
+
+    low, high = wilson_interval(8, 10)
+    assert low == pytest.approx(0.4902, abs=1e-3) and high == pytest.approx(0.9433, abs=1e-3)
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
+
+
+def test_canonical_pose_is_the_same_rotation_and_continuous() -> None:
+    from scipy.spatial.transform import Rotation
+
+    from automa_robot.policy_data import canonical_pose
+
+    axis = np.array([1.0, 1.0, 0.0]) / np.sqrt(2)
+    poses = np.zeros((2, 7), np.float32)
+    poses[0, 3:6] = axis * (np.pi - 0.01)
+    poses[1, 3:6] = -axis * (np.pi - 0.01)  # nearly the same rotation, the far side
+    fixed = canonical_pose(poses)
+    for before, after in zip(poses, fixed, strict=True):
+        a = Rotation.from_rotvec(before[3:6]).as_matrix()
+        b = Rotation.from_rotvec(after[3:6]).as_matrix()
+        assert np.allclose(a, b, atol=1e-5)
+    assert np.linalg.norm(fixed[0, 3:6] - fixed[1, 3:6]) < 0.05
+
+
+def test_shift_moves_point_labels_with_the_image() -> None:
+    from automa_dsl.loader import analyse_path
+    from automa_robot.policy_train import BatchPlan, RunConfig, World
+    from compiler.batch import Demos
+    from compiler.lower import lower
+    from tests.train.conftest import LIFT
+
+    plan = lower(analyse_path(LIFT).hierarchy, "hard")
+    images = np.zeros((1, 3, 128, 128), np.uint8)
+    images[0, :, 60, 70] = 255  # one bright pixel at (u, v) = (70, 60)
+    demos = Demos(["lift the red block"], {"Image": images, "EE": np.zeros((1, 7), np.float32)},
+                  np.zeros((1, 7), np.float32), [{"red": (70.0, 60.0)}],
+                  {"robot0_eef_pose": np.zeros((1, 7), np.float32)})
+    config = RunConfig()
+    config = type(config)(**{**config.__dict__, "train": type(config.train)(
+        **{**config.train.__dict__, "batch_size": 1})})
+    batches = BatchPlan(plan, demos, config, World(), action_only=False)
+    for step in range(5):
+        batch = batches(step)
+        u, v = batch.labels["RedLoc"][0].tolist()
+        assert batch.inputs["Image"][0, 0, int(v), int(u)] == 255
+
+
+def test_config_round_trip() -> None:
+    from automa_robot.policy_train import RunConfig, config_from_dict
+    from compiler.config import ConfigError
+
+    config = RunConfig()
+    assert config_from_dict(config.to_dict()) == config
+    with pytest.raises(ConfigError, match="baseline"):
+        config_from_dict({"baseline": "resnet"})
+    modattn = config_from_dict({"baseline": "modattn"}).effective()
+    assert modattn.mask == "none" and modattn.train.loss.subtask_weight == 0
+
+
+def test_image_bc_shapes() -> None:
+    import torch
+
+    from automa_dsl.loader import analyse_path
+    from compiler.baselines import ImageBCConfig, build_image_bc
+    from compiler.lower import lower
+    from tests.train.conftest import LIFT
+
+    plan = lower(analyse_path(LIFT).hierarchy, "none")
+    model = build_image_bc(plan, ImageBCConfig(base_width=16, text_encoder="learned"))
+    out = model({"Lang": ["lift the red block"] * 2,
+                 "Image": torch.zeros(2, 3, 128, 128, dtype=torch.uint8),
+                 "EE": torch.zeros(2, 7)})
+    assert out.predictions["CTRL"].shape == (2, 7)
+    blocks = [b for b in model.blocks]
+    assert len(blocks) == 8  # ResNet-18: BasicBlock x [2, 2, 2, 2]
