@@ -102,17 +102,21 @@ def check_bindings(
     facts = DatasetFacts(Path(dataset_path))
     found: list[Diagnostic] = []
     for index, item in enumerate(hierarchy.inputs):
-        if isinstance(item.type, ImageType) and facts.image_size and (
-            (item.type.height, item.type.width) != (facts.image_size, facts.image_size)
+        if (
+            isinstance(item.type, ImageType)
+            and facts.image_size
+            and ((item.type.height, item.type.width) != (facts.image_size, facts.image_size))
         ):
-            found.append(Diagnostic(
-                "W501",
-                f"input `{item.name}` is {item.type.height}x{item.type.width} but the dataset's "
-                f"images are {facts.image_size}x{facts.image_size}",
-                _span(source_map, "input", index, "type"),
-                hint=f"collect with --image {item.type.height}, or resize when training",
-                severity="warning",
-            ))
+            found.append(
+                Diagnostic(
+                    "W501",
+                    f"input `{item.name}` is {item.type.height}x{item.type.width} but the "
+                    f"dataset's images are {facts.image_size}x{facts.image_size}",
+                    _span(source_map, "input", index, "type"),
+                    hint=f"collect with --image {item.type.height}, or resize when training",
+                    severity="warning",
+                )
+            )
     for index, module in enumerate(hierarchy.modules):
         found.extend(_check_module(hierarchy, module, index, facts, source_map))
     return found
@@ -145,21 +149,29 @@ def _check_field(
         close = difflib.get_close_matches(
             key, [k.split("/")[-1] for k in facts.fields], n=3, cutoff=0.5
         )
-        hint = (f"did you mean {', '.join(close)}?" if close
-                else "run `automa data info DATASET` to list the recorded fields")
-        return [Diagnostic("E501", f"module `{module.name}`: {shown} is not in the dataset",
-                           span, hint=hint)]
+        hint = (
+            f"did you mean {', '.join(close)}?"
+            if close
+            else "run `automa data info DATASET` to list the recorded fields"
+        )
+        return [
+            Diagnostic(
+                "E501", f"module `{module.name}`: {shown} is not in the dataset", span, hint=hint
+            )
+        ]
     path, shape = stored
     needed = _width_needed(module)
     width = shape[-1] if shape else 1
     if needed is not None and (len(shape) != 1 or width != needed):
-        return [Diagnostic(
-            "E501",
-            f"module `{module.name}` needs width {needed} but {shown} (`{path}`) is "
-            f"{'x'.join(map(str, shape)) or 'scalar'} per step in the dataset",
-            span,
-            hint=f"change the module's type to match width {width}, or bind another field",
-        )]
+        return [
+            Diagnostic(
+                "E501",
+                f"module `{module.name}` needs width {needed} but {shown} (`{path}`) is "
+                f"{'x'.join(map(str, shape)) or 'scalar'} per step in the dataset",
+                span,
+                hint=f"change the module's type to match width {width}, or bind another field",
+            )
+        ]
     return []
 
 
@@ -168,21 +180,27 @@ def _check_slot(
 ) -> list[Diagnostic]:
     if slot not in facts.slot_values or facts.slot_missing.get(slot):
         known = ", ".join(sorted(facts.slot_values)) or "none"
-        return [Diagnostic(
-            "E503", f"module `{module.name}`: slot({slot}) is not filled by every demo",
-            span, hint=f"the dataset's slots: {known}",
-        )]
+        return [
+            Diagnostic(
+                "E503",
+                f"module `{module.name}`: slot({slot}) is not filled by every demo",
+                span,
+                hint=f"the dataset's slots: {known}",
+            )
+        ]
     if not isinstance(module.type, CategoryType):
         return []
     missing = sorted(facts.slot_values[slot] - set(module.type.classes))
     if not missing:
         return []
-    return [Diagnostic(
-        "E502",
-        f"category of `{module.name}` misses {', '.join(missing)}, seen as slot({slot})",
-        type_span or span,
-        hint=f"add {', '.join(missing)} to the category",
-    )]
+    return [
+        Diagnostic(
+            "E502",
+            f"category of `{module.name}` misses {', '.join(missing)}, seen as slot({slot})",
+            type_span or span,
+            hint=f"add {', '.join(missing)} to the category",
+        )
+    ]
 
 
 def _check_detect(
@@ -192,15 +210,23 @@ def _check_detect(
     if source is None or not isinstance(source.label, SlotLabel):
         return []  # the front end's checker reports a detect() that names no slot module
     if "labels/object_uv" not in facts.fields:
-        return [Diagnostic("E501", f"module `{module.name}`: detect({target}) needs pixel labels "
-                           "(labels/object_uv), which the dataset lacks", span,
-                           hint="collect the dataset with a camera (--image)")]
+        return [
+            Diagnostic(
+                "E501",
+                f"module `{module.name}`: detect({target}) needs pixel labels "
+                "(labels/object_uv), which the dataset lacks",
+                span,
+                hint="collect the dataset with a camera (--image)",
+            )
+        ]
     unlabelled = sorted(facts.unlabelled.get(source.label.slot, set()))
     if unlabelled:
-        return [Diagnostic(
-            "E504",
-            f"module `{module.name}`: detect({target}) values {', '.join(unlabelled)} "
-            "are not labelled objects of the dataset",
-            span,
-        )]
+        return [
+            Diagnostic(
+                "E504",
+                f"module `{module.name}`: detect({target}) values {', '.join(unlabelled)} "
+                "are not labelled objects of the dataset",
+                span,
+            )
+        ]
     return []

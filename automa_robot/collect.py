@@ -299,7 +299,9 @@ def _run_attempts(
     with _terminate_on_sigterm():
         context = multiprocessing.get_context("spawn")
         pool = ProcessPoolExecutor(
-            config.workers, mp_context=context, initializer=_init_worker,
+            config.workers,
+            mp_context=context,
+            initializer=_init_worker,
             initargs=(config, meta, os.getpid()),
         )
         running: set[Future] = set()

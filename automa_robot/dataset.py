@@ -238,11 +238,11 @@ def _summarise(path: Path) -> dict[str, Any]:
         if names:
             first = data[names[0]]
             first.visititems(
-                lambda key, item: keys.__setitem__(
-                    key, {"shape": list(item.shape[1:]), "dtype": str(item.dtype)}
+                lambda key, item: (
+                    keys.__setitem__(key, {"shape": list(item.shape[1:]), "dtype": str(item.dtype)})
+                    if hasattr(item, "shape")
+                    else None
                 )
-                if hasattr(item, "shape")
-                else None
             )
         return {
             "path": str(path),

@@ -41,7 +41,7 @@ class OwlVitDetector:
         found = np.zeros(len(frames), dtype=bool)
         text = self.query(name)
         for start in range(0, len(frames), BATCH):
-            batch = list(frames[start:start + BATCH])
+            batch = list(frames[start : start + BATCH])
             inputs = self.processor(text=[[text]] * len(batch), images=batch, return_tensors="pt")
             with self.torch.no_grad():
                 outputs = self.model(**inputs)
@@ -50,7 +50,7 @@ class OwlVitDetector:
             rows = self.torch.arange(len(batch))
             boxes = outputs.pred_boxes[rows, best].numpy()  # (cx, cy, w, h) in [0, 1]
             # Box coordinates span the image edge to edge; pixel centres sit at integers.
-            uv[start:start + len(batch), 0] = boxes[:, 0] * width - 0.5
-            uv[start:start + len(batch), 1] = boxes[:, 1] * height - 0.5
-            found[start:start + len(batch)] = scores[rows, best].numpy() > self.threshold
+            uv[start : start + len(batch), 0] = boxes[:, 0] * width - 0.5
+            uv[start : start + len(batch), 1] = boxes[:, 1] * height - 0.5
+            found[start : start + len(batch)] = scores[rows, best].numpy() > self.threshold
         return uv, found

@@ -72,10 +72,16 @@ def draw_frame(frames: DemoFrames, t: int, scale: int = 3) -> np.ndarray:
         x, y = centre(frames.object_uv[t, k])
         width = 2 if frames.object_visible[t, k] else 1
         outline = (0, 0, 0) if frames.object_visible[t, k] else (128, 128, 128)
-        pen.ellipse([x - radius - 1, y - radius - 1, x + radius + 1, y + radius + 1],
-                    outline=outline, width=width)
-        pen.ellipse([x - radius, y - radius, x + radius, y + radius],
-                    outline=_marker_colour(name), width=width)
+        pen.ellipse(
+            [x - radius - 1, y - radius - 1, x + radius + 1, y + radius + 1],
+            outline=outline,
+            width=width,
+        )
+        pen.ellipse(
+            [x - radius, y - radius, x + radius, y + radius],
+            outline=_marker_colour(name),
+            width=width,
+        )
         pen.text((x + radius + 2, y - radius - 2), name, fill=(0, 0, 0))
     x, y = centre(frames.eef_uv[t])
     arm = radius * 1.2

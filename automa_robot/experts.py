@@ -224,8 +224,9 @@ class SortExpert(WaypointExpert):
         above = np.array([goal[0], goal[1], SAFE_Z])
         yield from self.move(above, yaw, tol=0.015, max_steps=100)
         drop_z = goal[2] + self.extents[2] + hanging + 0.03
-        yield from self.move(np.array([goal[0], goal[1], max(drop_z, goal[2] + 0.1)]), yaw,
-                             tol=0.01, max_steps=40)
+        yield from self.move(
+            np.array([goal[0], goal[1], max(drop_z, goal[2] + 0.1)]), yaw, tol=0.01, max_steps=40
+        )
         yield from self.hold(self.eef_pos(), yaw, OPEN, 10)
         yield from self.move(above, yaw, tol=0.02, max_steps=40)
 

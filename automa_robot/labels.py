@@ -67,9 +67,7 @@ def _slot_value(module: Module, slots: dict[str, str], slot: str) -> str:
     return str(slots[slot])
 
 
-def module_targets(
-    hierarchy: Hierarchy, demo: Any, detector: Any = None
-) -> dict[str, Target]:
+def module_targets(hierarchy: Hierarchy, demo: Any, detector: Any = None) -> dict[str, Target]:
     """Targets for every labelled module of ``hierarchy`` on one demo group."""
     steps = int(demo.attrs["num_samples"])
     slots = json.loads(demo.attrs["slots"])
@@ -115,8 +113,9 @@ def module_targets(
     return out
 
 
-def corrupt(target: Target, fraction: float, rng: np.random.Generator, image_size: int
-            ) -> np.ndarray:
+def corrupt(
+    target: Target, fraction: float, rng: np.random.Generator, image_size: int
+) -> np.ndarray:
     """Replace or drop (half and half) a ``fraction`` of ``target``'s labels, in place.
 
     Replacements are plausible wrong values: another class, a random pixel, or the value
@@ -161,22 +160,27 @@ def write_labels(
     try:
         with open_dataset(dataset) as source, h5py.File(temp, "w") as sink:
             image_size = int(source["data"].attrs["image_size"])
-            sink.attrs.update({
-                "automa_format": FORMAT,
-                "hierarchy": hierarchy.name,
-                "hierarchy_hash": hierarchy.hash,
-                "dataset": str(dataset),
-                "detector": detector_name,
-                "corrupt": fraction,
-                "seed": seed,
-            })
+            sink.attrs.update(
+                {
+                    "automa_format": FORMAT,
+                    "hierarchy": hierarchy.name,
+                    "hierarchy_hash": hierarchy.hash,
+                    "dataset": str(dataset),
+                    "detector": detector_name,
+                    "corrupt": fraction,
+                    "seed": seed,
+                }
+            )
             names = demo_names(source)
             for name in names:
                 targets = module_targets(hierarchy, source["data"][name], detector)
                 group = sink.create_group(name)
                 for module_name, target in targets.items():
-                    hit = (corrupt(target, fraction, rng, image_size) if fraction > 0
-                           else np.zeros(len(target.mask), dtype=bool))
+                    hit = (
+                        corrupt(target, fraction, rng, image_size)
+                        if fraction > 0
+                        else np.zeros(len(target.mask), dtype=bool)
+                    )
                     entry = group.create_group(module_name)
                     entry.create_dataset("target", data=target.target)
                     entry.create_dataset("mask", data=target.mask)
@@ -184,8 +188,9 @@ def write_labels(
                     entry.attrs["kind"] = target.kind
                     if target.classes is not None:
                         entry.attrs["classes"] = json.dumps(list(target.classes))
-                    tally = counts.setdefault(module_name, {"steps": 0, "labelled": 0,
-                                                            "corrupted": 0})
+                    tally = counts.setdefault(
+                        module_name, {"steps": 0, "labelled": 0, "corrupted": 0}
+                    )
                     tally["steps"] += len(target.mask)
                     tally["labelled"] += int(target.mask.sum())
                     tally["corrupted"] += int(hit.sum())

@@ -64,8 +64,14 @@ class CameraProjector:
         distance = float(np.linalg.norm(direction))
         geom = np.array([-1], dtype=np.int32)
         hit = mujoco.mj_ray(
-            self.sim.model._model, self.sim.data._data, self.camera_pos, direction / distance,
-            self.geomgroup, 1, -1, geom,
+            self.sim.model._model,
+            self.sim.data._data,
+            self.camera_pos,
+            direction / distance,
+            self.geomgroup,
+            1,
+            -1,
+            geom,
         )
         if hit < 0 or geom[0] < 0 or hit >= distance - OCCLUSION_SLACK:
             return False

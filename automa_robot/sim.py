@@ -73,7 +73,9 @@ def apply_fast_render(env: Any) -> None:
     width = max(getattr(env, "camera_widths", None) or [model.vis.global_.offwidth])
     height = max(getattr(env, "camera_heights", None) or [model.vis.global_.offheight])
     if (model.vis.quality.offsamples, model.vis.global_.offwidth, model.vis.global_.offheight) != (
-        0, width, height
+        0,
+        width,
+        height,
     ):
         # Sample count and size are fixed when the context is made, so rebuild it.
         model.vis.quality.offsamples = 0

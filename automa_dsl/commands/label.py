@@ -19,11 +19,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("dataset", type=Path, metavar="DATASET")
     parser.add_argument("--hierarchy", type=Path, required=True, help="the .hier file")
-    parser.add_argument("--detector", choices=("sim", "owlvit"), default="sim",
-                        help="sim: project true positions; owlvit: detect in the frames")
+    parser.add_argument(
+        "--detector",
+        choices=("sim", "owlvit"),
+        default="sim",
+        help="sim: project true positions; owlvit: detect in the frames",
+    )
     parser.add_argument("--owlvit-weights", type=Path, help="local OWL-ViT folder (owlvit)")
-    parser.add_argument("--corrupt", type=float, default=0.0, metavar="P",
-                        help="replace or drop this fraction of the labels")
+    parser.add_argument(
+        "--corrupt",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="replace or drop this fraction of the labels",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed for --corrupt")
     parser.add_argument("-o", "--output", type=Path, required=True)
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -44,32 +53,39 @@ def run(args: argparse.Namespace) -> int:
         hierarchy = load(args.hierarchy)
     except HierError as error:
         first = error.errors[0] if error.errors else error.diagnostics[0]
-        raise CommandError(f"{args.hierarchy}: {first.message}; run `automa check` on it"
-                           ) from None
+        raise CommandError(f"{args.hierarchy}: {first.message}; run `automa check` on it") from None
     detector = None
     try:
         problems = [d for d in check_bindings(hierarchy, args.dataset) if d.severity == "error"]
         if problems:
-            raise CommandError(f"{problems[0].code} {problems[0].message}; run `automa check "
-                               f"{args.hierarchy} --data {args.dataset}` for all of them")
+            raise CommandError(
+                f"{problems[0].code} {problems[0].message}; run `automa check "
+                f"{args.hierarchy} --data {args.dataset}` for all of them"
+            )
         if args.detector == "owlvit":
             if args.owlvit_weights is None or not args.owlvit_weights.is_dir():
-                raise CommandError("--detector owlvit needs --owlvit-weights DIR (a local "
-                                   "OWL-ViT folder with config and weights)")
+                raise CommandError(
+                    "--detector owlvit needs --owlvit-weights DIR (a local "
+                    "OWL-ViT folder with config and weights)"
+                )
             from automa_robot.detectors import OwlVitDetector
 
             try:
                 detector = OwlVitDetector(args.owlvit_weights)
             except (OSError, ValueError) as error:
-                raise CommandError(f"{args.owlvit_weights}: cannot load OWL-ViT "
-                                   f"({str(error).splitlines()[0]})") from None
-        summary = write_labels(hierarchy, args.dataset, args.output, args.detector,
-                               args.corrupt, args.seed, detector)
+                raise CommandError(
+                    f"{args.owlvit_weights}: cannot load OWL-ViT ({str(error).splitlines()[0]})"
+                ) from None
+        summary = write_labels(
+            hierarchy, args.dataset, args.output, args.detector, args.corrupt, args.seed, detector
+        )
     except (DatasetError, LabelError) as error:
         raise CommandError(str(error)) from None
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        print(f"wrote {summary['output']}: {summary['demos']} demos, "
-              f"{len(summary['modules'])} labelled modules")
+        print(
+            f"wrote {summary['output']}: {summary['demos']} demos, "
+            f"{len(summary['modules'])} labelled modules"
+        )
     return 0

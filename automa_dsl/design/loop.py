@@ -154,7 +154,6 @@ def run_design(
         if number < rounds:
             messages.append(repair_message(current.feedback(), request.structured))
     result.stopped = (
-        f"no valid hierarchy after {len(result.rounds)} round"
-        f"{'s' * (len(result.rounds) != 1)}"
+        f"no valid hierarchy after {len(result.rounds)} round{'s' * (len(result.rounds) != 1)}"
     )
     return result

@@ -58,9 +58,7 @@ class CubeTable(ManipulationEnv):
         super()._load_model()
         robot_model = self.robots[0].robot_model
         robot_model.set_base_xpos(robot_model.base_xpos_offset["table"](self.table_full_size[0]))
-        arena = TableArena(
-            table_full_size=self.table_full_size, table_offset=self.table_offset
-        )
+        arena = TableArena(table_full_size=self.table_full_size, table_offset=self.table_offset)
         arena.set_origin([0, 0, 0])
         # No material: a texture would modulate the colour the labels are checked against.
         self.cubes = [

@@ -55,8 +55,11 @@ class SortBins(PickPlace):
             if not self.distractors:
                 break
             target_xy = np.array(placements[target][0][:2])
-            others = [np.array(p[0][:2]) for name, p in placements.items()
-                      if name != target and "Visual" not in name]
+            others = [
+                np.array(p[0][:2])
+                for name, p in placements.items()
+                if name != target and "Visual" not in name
+            ]
             if all(np.linalg.norm(xy - target_xy) >= SPREAD for xy in others):
                 break
             placements = self.placement_initializer.sample()
@@ -89,7 +92,8 @@ class SortBins(PickPlace):
             return bool(placed)
         stray = any(
             self.in_compartment(i, c)
-            for i in range(len(self.objects)) if i != target
+            for i in range(len(self.objects))
+            if i != target
             for c in range(len(self.objects))
         )
         return bool(placed and not stray)

@@ -26,7 +26,10 @@ def datasets(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     paths = {}
     for task in TASKS:
         out = root / f"{task}.hdf5"
-        collect(CollectConfig(task=task, out=out, demos=DEMOS_PER_TASK, image_size=IMAGE, seed=7,
-                              workers=2))
+        collect(
+            CollectConfig(
+                task=task, out=out, demos=DEMOS_PER_TASK, image_size=IMAGE, seed=7, workers=2
+            )
+        )
         paths[task] = out
     return paths

@@ -42,15 +42,27 @@ def merged(out: Path) -> int:
 
 
 def collect_command(out: Path) -> list[str]:
-    return AUTOMA + ["collect", "lift", "--demos", str(DEMOS), "--out", str(out),
-                     "--image", "64", "--merge-every", "2", "--no-progress"]
+    return AUTOMA + [
+        "collect",
+        "lift",
+        "--demos",
+        str(DEMOS),
+        "--out",
+        str(out),
+        "--image",
+        "64",
+        "--merge-every",
+        "2",
+        "--no-progress",
+    ]
 
 
 def test_kill_during_collect_loses_nothing(tmp_path):
     out = tmp_path / "lift.hdf5"
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    process = subprocess.Popen(collect_command(out), env=env, stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE)
+    process = subprocess.Popen(
+        collect_command(out), env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
     deadline = time.monotonic() + 120
     # Kill once two demos are merged and a third waits in a part file.
     while time.monotonic() < deadline and process.poll() is None:
@@ -86,8 +98,19 @@ def test_rerun_of_a_complete_file_adds_nothing(datasets, tmp_path):
     out = tmp_path / "lift.hdf5"
     shutil.copyfile(datasets["lift"], out)
     before = out.read_bytes()
-    command = AUTOMA + ["collect", "lift", "--demos", "2", "--out", str(out), "--image", "64",
-                        "--seed", "7", "--json"]
+    command = AUTOMA + [
+        "collect",
+        "lift",
+        "--demos",
+        "2",
+        "--out",
+        str(out),
+        "--image",
+        "64",
+        "--seed",
+        "7",
+        "--json",
+    ]
     completed = subprocess.run(command, capture_output=True, timeout=120)
     assert completed.returncode == 0, completed.stderr.decode()
     assert b'"attempts": 0' in completed.stdout

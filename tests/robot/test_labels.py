@@ -35,8 +35,9 @@ def test_sim_labels_follow_the_expressions(datasets, tmp_path):
             assert (group["Object/target"][:] == classes.index(slots["object"])).all()
             k = objects.index(slots["object"])
             np.testing.assert_array_equal(group["ObjLoc/target"][:], demo["labels/object_uv"][:, k])
-            np.testing.assert_array_equal(group["ObjLoc/mask"][:],
-                                          demo["labels/object_visible"][:, k])
+            np.testing.assert_array_equal(
+                group["ObjLoc/mask"][:], demo["labels/object_visible"][:, k]
+            )
             np.testing.assert_array_equal(group["CTRL/target"][:], demo["actions"][:])
             assert group["Arm/target"].shape[1] == 7
             assert not group["Object/corrupted"][:].any()
@@ -64,8 +65,14 @@ def test_corrupt_replaces_or_drops_about_p(datasets, tmp_path):
 
 def test_bad_hierarchy_binding_is_one_line(datasets, tmp_path):
     stack = HIER.with_name("stack.hier")
-    command = AUTOMA + ["label", str(datasets["sort_dist"]), "--hierarchy", str(stack),
-                        "-o", str(tmp_path / "x.h5")]
+    command = AUTOMA + [
+        "label",
+        str(datasets["sort_dist"]),
+        "--hierarchy",
+        str(stack),
+        "-o",
+        str(tmp_path / "x.h5"),
+    ]
     result = subprocess.run(command, capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     assert len(result.stderr.strip().splitlines()) == 1 and "E50" in result.stderr

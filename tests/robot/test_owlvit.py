@@ -45,12 +45,21 @@ def tiny_owlvit(folder: Path) -> None:
     transformers.OwlViTProcessor(image_processor=images, tokenizer=tokenizer).save_pretrained(
         folder
     )
-    small = {"hidden_size": 32, "intermediate_size": 37, "num_hidden_layers": 1,
-             "num_attention_heads": 2}
+    small = {
+        "hidden_size": 32,
+        "intermediate_size": 37,
+        "num_hidden_layers": 1,
+        "num_attention_heads": 2,
+    }
     config = transformers.OwlViTConfig(
-        text_config={**small, "vocab_size": len(vocab), "max_position_embeddings": 64,
-                     "bos_token_id": vocab["<|startoftext|>"],
-                     "eos_token_id": vocab["<|endoftext|>"], "pad_token_id": 0},
+        text_config={
+            **small,
+            "vocab_size": len(vocab),
+            "max_position_embeddings": 64,
+            "bos_token_id": vocab["<|startoftext|>"],
+            "eos_token_id": vocab["<|endoftext|>"],
+            "pad_token_id": 0,
+        },
         vision_config={**small, "image_size": 32, "patch_size": 8},
         projection_dim=32,
     )
@@ -62,8 +71,18 @@ def test_owlvit_labels_have_pixel_shape(datasets, tmp_path):
     weights.mkdir()
     tiny_owlvit(weights)
     out = tmp_path / "labels.h5"
-    command = AUTOMA + ["label", str(datasets["sort"]), "--hierarchy", str(HIER.with_name(
-        "sort.hier")), "--detector", "owlvit", "--owlvit-weights", str(weights), "-o", str(out)]
+    command = AUTOMA + [
+        "label",
+        str(datasets["sort"]),
+        "--hierarchy",
+        str(HIER.with_name("sort.hier")),
+        "--detector",
+        "owlvit",
+        "--owlvit-weights",
+        str(weights),
+        "-o",
+        str(out),
+    ]
     result = subprocess.run(command, capture_output=True, text=True, timeout=240)
     assert result.returncode == 0, result.stderr[-2000:]
     with h5py.File(out, "r") as labels:
@@ -74,8 +93,16 @@ def test_owlvit_labels_have_pixel_shape(datasets, tmp_path):
 
 
 def test_owlvit_without_weights_is_one_line(datasets, tmp_path):
-    command = AUTOMA + ["label", str(datasets["sort"]), "--hierarchy", str(HIER.with_name(
-        "sort.hier")), "--detector", "owlvit", "-o", str(tmp_path / "x.h5")]
+    command = AUTOMA + [
+        "label",
+        str(datasets["sort"]),
+        "--hierarchy",
+        str(HIER.with_name("sort.hier")),
+        "--detector",
+        "owlvit",
+        "-o",
+        str(tmp_path / "x.h5"),
+    ]
     result = subprocess.run(command, capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "--owlvit-weights" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1

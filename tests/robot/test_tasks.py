@@ -53,6 +53,7 @@ def test_robomimic_layout_and_labels(datasets, task):
         assert demo["labels/object_visible"].shape == (steps, len(objects))
         assert demo["labels/eef_quat"].shape == (steps, 4)
         # The labelled eef site is where robosuite's own eef position observation is.
-        np.testing.assert_allclose(demo["labels/eef_pos"][:], demo["obs/robot0_eef_pos"][:],
-                                   atol=1e-4)
+        np.testing.assert_allclose(
+            demo["labels/eef_pos"][:], demo["obs/robot0_eef_pos"][:], atol=1e-4
+        )
         assert demo["labels/eef_visible"][0]
