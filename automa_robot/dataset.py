@@ -149,7 +149,7 @@ def read_meta(handle: Any) -> DatasetMeta:
 def demo_names(handle: Any) -> list[str]:
     """The demo group names in index order (demo_0, demo_1, ... demo_10)."""
     names = [n for n in handle["data"] if DEMO_NAME.match(n)]
-    return sorted(names, key=lambda n: int(DEMO_NAME.match(n).group(1)))
+    return sorted(names, key=lambda n: int(n.rsplit("_", 1)[1]))
 
 
 def stored_episodes(path: Path) -> set[int]:

@@ -59,7 +59,7 @@ def _marker_colour(name: str) -> tuple[int, int, int]:
 def draw_frame(frames: DemoFrames, t: int, scale: int = 3) -> np.ndarray:
     """Frame ``t`` upscaled by ``scale`` with rings on objects and a cross on the eef."""
     image = Image.fromarray(frames.images[t]).resize(
-        (frames.images.shape[2] * scale, frames.images.shape[1] * scale), Image.NEAREST
+        (frames.images.shape[2] * scale, frames.images.shape[1] * scale), Image.Resampling.NEAREST
     )
     pen = ImageDraw.Draw(image)
     radius = 2.2 * scale

@@ -173,7 +173,7 @@ class TaskEnv:
             if name == "bin":
                 return self.env.target_bin_pos()
             return self.env.object_pos(SORT_OBJECTS.index(name))
-        return self.env.cube_pos(self.episode.extra["cube_of"][name])
+        return self.env.cube_pos(self._episode().extra["cube_of"][name])
 
     def _root_body(self, name: str) -> int | None:
         if self.spec.name.startswith("sort"):
@@ -182,7 +182,12 @@ class TaskEnv:
                 return int(self.env.sim.model.body_name2id("bin2"))
             obj = self.env.objects[SORT_OBJECTS.index(name)]
             return int(self.env.obj_body_id[obj.name])
-        return int(self.env.cube_body_ids[self.episode.extra["cube_of"][name]])
+        return int(self.env.cube_body_ids[self._episode().extra["cube_of"][name]])
+
+    def _episode(self) -> Episode:
+        if self.episode is None:
+            raise RuntimeError("reset() the task before asking where its objects are")
+        return self.episode
 
     def close(self) -> None:
         """Free the simulator and its GL context."""

@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
 
         bar = tqdm(total=config.demos, unit="demo", desc=args.task, dynamic_ncols=True)
 
-    def progress(report, attempt) -> None:  # type: ignore[no-untyped-def]
+    def progress(report, attempt) -> None:  # noqa: ANN001
         if bar is None:
             return
         bar.n = report.demos

@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     if suffix == ".gif":
         frames = demos[0][1]
         images = [draw_frame(frames, t, args.scale) for t in range(len(frames.images))]
-        imageio.mimsave(temp, images, duration=1000.0 / args.fps, loop=0)
+        imageio.mimsave(temp, images, duration=1000.0 / args.fps, loop=0)  # type: ignore[arg-type]
         count = len(images)
     else:
         rows = [caption(frame_strip(f, args.frames, args.scale), f.instruction) for _, f in demos]
