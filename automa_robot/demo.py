@@ -22,9 +22,9 @@ HIERARCHY = Path(__file__).resolve().parent.parent / "hierarchies" / "lift.hier"
 class DemoConfig:
     """The demo's built-in budget (2 CPU cores, under 20 minutes)."""
 
-    demos: int = 30
-    steps: int = 800
-    batch_size: int = 32
+    demos: int = 60
+    steps: int = 2500
+    batch_size: int = 64
     trials: int = 10
     image: int = 128
     workers: int = 2

@@ -21,9 +21,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "attention. Built-in defaults fit 2 CPU cores in under 20 minutes; every stage "
         "resumes. Exit 0 done, 2 it could not run.",
     )
-    parser.add_argument("--demos", type=int, default=30, help="Lift demos to collect (30)")
-    parser.add_argument("--steps", type=int, default=800, help="training steps (800)")
-    parser.add_argument("--batch-size", type=int, default=32, help="samples per step (32)")
+    parser.add_argument("--demos", type=int, default=60, help="Lift demos to collect (60)")
+    parser.add_argument("--steps", type=int, default=2500, help="training steps (2500)")
+    parser.add_argument("--batch-size", type=int, default=64, help="samples per step (64)")
     parser.add_argument("--trials", type=int, default=10, help="evaluation trials (10)")
     parser.add_argument("--image", type=int, default=128, help="camera image side (128)")
     parser.add_argument("--workers", type=int, default=2, help="collection processes (2)")

@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Regenerate the Table II comparison: collect a task's demos, train AutoMA, ModAttn and
+# Image-BC on the same data and step budget, evaluate each in robosuite, write table.md.
+# Usage: experiments/table2/run.sh [TASK]   (env: DEMOS, STEPS, TRIALS, WORKERS, METHODS)
+# Logs (not checkpoints or datasets) go to experiments/table2/logs/.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+export MUJOCO_GL=egl
+TASK="${1:-lift}"
+DEMOS="${DEMOS:-100}"
+STEPS="${STEPS:-2000}"
+TRIALS="${TRIALS:-50}"
+WORKERS="${WORKERS:-2}"
+METHODS="${METHODS:-automa modattn image-bc}"
+LOGS=experiments/table2/logs
+AUTOMA=.venv/bin/automa
+mkdir -p "$LOGS"
+
+"$AUTOMA" collect "$TASK" --demos "$DEMOS" --out "data/$TASK.hdf5" --image 128 \
+  --workers "$WORKERS" --no-progress --json > "$LOGS/collect_$TASK.json"
+for method in $METHODS; do
+  run="runs/$TASK-$method"
+  flags=()
+  [ "$method" != automa ] && flags=(--baseline "$method")
+  if [ ! -f "$run/run.json" ]; then
+    resume=()
+    [ -f "$run/latest.ckpt" ] && resume=(--resume)
+    if [ "${#resume[@]}" -gt 0 ]; then
+      "$AUTOMA" train "hierarchies/$TASK.hier" --data "data/$TASK.hdf5" --out "$run" \
+        --resume --json > "$LOGS/train_${TASK}_$method.json" 2> "$LOGS/train_${TASK}_$method.err"
+    else
+      /usr/bin/time -v "$AUTOMA" train "hierarchies/$TASK.hier" --data "data/$TASK.hdf5" \
+        --steps "$STEPS" "${flags[@]}" --out "$run" --json \
+        > "$LOGS/train_${TASK}_$method.json" 2> "$LOGS/train_${TASK}_$method.err"
+    fi
+  fi
+  cp "$run/log.jsonl" "$LOGS/log_${TASK}_$method.jsonl"
+  cp "$run/config.json" "$LOGS/config_${TASK}_$method.json"
+  "$AUTOMA" eval "$run/latest.ckpt" --task "$TASK" --trials "$TRIALS" --workers "$WORKERS" \
+    --video "$run/videos" --videos 3 --log "$LOGS/eval_${TASK}_$method.jsonl" --quiet --json \
+    > "$LOGS/eval_${TASK}_$method.json"
+  if [ "$method" != image-bc ]; then
+    "$AUTOMA" inspect "$run/latest.ckpt" --data "data/$TASK.hdf5" --json \
+      > "$LOGS/inspect_${TASK}_$method.json"
+  fi
+done
+.venv/bin/python experiments/table2/table.py > experiments/table2/table.md
+cat experiments/table2/table.md
