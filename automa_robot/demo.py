@@ -70,28 +70,43 @@ def run_demo(config: DemoConfig, progress: bool = True, say: Any = print) -> Dem
     hierarchy = analyse_path(HIERARCHY).hierarchy
     assert hierarchy is not None
 
-    say(f"[1/4] collecting {config.demos} Lift demos into {config.data} "
-        f"({config.image}px, {config.workers} workers)")
+    say(
+        f"[1/4] collecting {config.demos} Lift demos into {config.data} "
+        f"({config.image}px, {config.workers} workers)"
+    )
     started = time.perf_counter()
     report = None
     for _ in range(3):  # collect is resumable: a failed merge is picked up by the next call
         try:
             report = collect(
-                CollectConfig("lift", config.data, config.demos, image_size=config.image,
-                              seed=config.seed, workers=config.workers),
+                CollectConfig(
+                    "lift",
+                    config.data,
+                    config.demos,
+                    image_size=config.image,
+                    seed=config.seed,
+                    workers=config.workers,
+                ),
                 on_attempt=_collect_bar(config.demos) if progress else None,
             )
             break
         except FileNotFoundError:
             continue
     if report is None:
-        report = collect(CollectConfig("lift", config.data, config.demos,
-                                       image_size=config.image, seed=config.seed, workers=1))
+        report = collect(
+            CollectConfig(
+                "lift",
+                config.data,
+                config.demos,
+                image_size=config.image,
+                seed=config.seed,
+                workers=1,
+            )
+        )
     seconds["collect"] = time.perf_counter() - started
     say("      " + describe(report))
 
-    say(f"[2/4] training AutoMA ({hierarchy.name}.hier) for {config.steps} steps into "
-        f"{config.out}")
+    say(f"[2/4] training AutoMA ({hierarchy.name}.hier) for {config.steps} steps into {config.out}")
     started = time.perf_counter()
     import dataclasses
 
@@ -108,11 +123,14 @@ def run_demo(config: DemoConfig, progress: bool = True, say: Any = print) -> Dem
     finished = _finished(out, config.steps)
     if not finished:
         resume = (out / "latest.ckpt").exists() and (out / "config.json").exists()
-        result = train_policy(hierarchy, config.data, run_config, out, resume=resume,
-                              progress=progress)
-        say(f"      {result.steps} steps in {result.seconds:.0f} s "
+        result = train_policy(
+            hierarchy, config.data, run_config, out, resume=resume, progress=progress
+        )
+        say(
+            f"      {result.steps} steps in {result.seconds:.0f} s "
             f"({result.steps_per_second:.2f} steps/s); validation action L1 "
-            f"{result.metrics.get('action_l1', float('nan')):.3f}")
+            f"{result.metrics.get('action_l1', float('nan')):.3f}"
+        )
     else:
         say("      already trained; delete the run folder to train again")
     seconds["train"] = time.perf_counter() - started
@@ -122,9 +140,16 @@ def run_demo(config: DemoConfig, progress: bool = True, say: Any = print) -> Dem
     checkpoint = out / "latest.ckpt"
     bar = _trial_bar(config.trials) if progress else None
     evaluation, trials, frames = evaluate_policy(
-        str(checkpoint), "lift", config.trials, video_dir=str(out / "videos"),
-        videos=config.videos, trial_log=str(out / "eval_lift.jsonl"), seed=config.seed,
-        threads=1, keep_frames=True, on_trial=bar,
+        str(checkpoint),
+        "lift",
+        config.trials,
+        video_dir=str(out / "videos"),
+        videos=config.videos,
+        trial_log=str(out / "eval_lift.jsonl"),
+        seed=config.seed,
+        threads=1,
+        keep_frames=True,
+        on_trial=bar,
     )
     if bar is not None:
         bar.close()
@@ -139,11 +164,18 @@ def run_demo(config: DemoConfig, progress: bool = True, say: Any = print) -> Dem
     seconds["total"] = time.perf_counter() - begin
     low, high = evaluation.wilson_95
     return DemoReport(
-        dataset=str(config.data), demos=report.demos, run=str(out), steps=config.steps,
-        trials=evaluation.trials, successes=evaluation.successes,
-        success_rate=evaluation.success_rate, wilson_95=(low, high),
-        policy_ms_per_step=evaluation.policy_ms_per_step, picture=str(picture),
-        videos=evaluation.videos, seconds={k: round(v, 1) for k, v in seconds.items()},
+        dataset=str(config.data),
+        demos=report.demos,
+        run=str(out),
+        steps=config.steps,
+        trials=evaluation.trials,
+        successes=evaluation.successes,
+        success_rate=evaluation.success_rate,
+        wilson_95=(low, high),
+        policy_ms_per_step=evaluation.policy_ms_per_step,
+        picture=str(picture),
+        videos=evaluation.videos,
+        seconds={k: round(v, 1) for k, v in seconds.items()},
     )
 
 
@@ -164,8 +196,11 @@ def draw_strip(frames: list[np.ndarray], path: Path, trial: Any, count: int = 6)
         title = Image.new("RGB", (strip.shape[1], 16), (255, 255, 255))
         outcome = "success" if trial is not None and trial.success else "failure"
         ImageDraw.Draw(title).text(
-            (4, 2), f"automa demo: Lift, trial 0 ({outcome}); tint = RedLoc attention, "
-            "ring = RedLoc's predicted point", fill=(0, 0, 0))
+            (4, 2),
+            f"automa demo: Lift, trial 0 ({outcome}); tint = RedLoc attention, "
+            "ring = RedLoc's predicted point",
+            fill=(0, 0, 0),
+        )
         image = Image.fromarray(np.concatenate([np.asarray(title), strip], axis=0))
     buffer = BytesIO()
     image.save(buffer, format="PNG")

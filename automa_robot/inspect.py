@@ -19,8 +19,9 @@ from automa_robot.policy_data import PolicyDataError, _concat, read_demos, z_par
 EEF_FIELDS = ("robot0_eef_pose", "eef_pos", "robot0_eef_pos")
 
 
-def inspect_policy(checkpoint: str, dataset: str, split: str = "auto",
-                   batch_size: int = 128) -> dict[str, Any]:
+def inspect_policy(
+    checkpoint: str, dataset: str, split: str = "auto", batch_size: int = 128
+) -> dict[str, Any]:
     """Table III numbers for `checkpoint` on `dataset`."""
     import torch
 
@@ -36,8 +37,10 @@ def inspect_policy(checkpoint: str, dataset: str, split: str = "auto",
     plan = policy.plan
     records, _, _ = read_demos(Path(dataset), hierarchy, plan)
     details = policy.details
-    same = Path(details.get("source", "")).resolve() == Path(dataset).resolve() or \
-        Path(policy.dataset.source).resolve() == Path(dataset).resolve()
+    same = (
+        Path(details.get("source", "")).resolve() == Path(dataset).resolve()
+        or Path(policy.dataset.source).resolve() == Path(dataset).resolve()
+    )
     if split == "auto":
         split = "val" if same and details.get("val_demos") else "all"
     if split == "val":
@@ -65,8 +68,9 @@ def inspect_policy(checkpoint: str, dataset: str, split: str = "auto",
                     value = (prediction.argmax(-1) == label).astype(np.float64)
                 elif head.type == "point2d":
                     value = np.linalg.norm(prediction - label, axis=-1)
-                elif isinstance(head.supervision, FieldLabel) and \
-                        head.supervision.key in EEF_FIELDS:
+                elif (
+                    isinstance(head.supervision, FieldLabel) and head.supervision.key in EEF_FIELDS
+                ):
                     mean, std = z_parameters(policy.stats[f"field/{head.supervision.key}"])
                     error = (prediction - label) * std  # the mean cancels
                     value = np.linalg.norm(error[:, :3], axis=-1) * 100.0
@@ -74,26 +78,43 @@ def inspect_policy(checkpoint: str, dataset: str, split: str = "auto",
                     value = np.abs(prediction - label).mean(-1)
                 sums.setdefault(head.module, []).append(value)
     report: dict[str, Any] = {
-        "checkpoint": checkpoint, "dataset": dataset, "split": split, "kind": policy.kind,
-        "demos": len(records), "samples": len(demos),
-        "category": {}, "point2d": {}, "end_effector": {}, "other": {},
+        "checkpoint": checkpoint,
+        "dataset": dataset,
+        "split": split,
+        "kind": policy.kind,
+        "demos": len(records),
+        "samples": len(demos),
+        "category": {},
+        "point2d": {},
+        "end_effector": {},
+        "other": {},
     }
     for head in plan.heads:
         values = np.concatenate(sums.get(head.module, [np.zeros(0)]))
         if head.output or values.size == 0:
             continue
-        stats = {"mean": float(values.mean()), "sd": float(values.std()),
-                 "samples": int(values.size)}
+        stats = {
+            "mean": float(values.mean()),
+            "sd": float(values.std()),
+            "samples": int(values.size),
+        }
         if head.type == "category":
-            report["category"][head.module] = {"accuracy": stats["mean"],
-                                               "samples": stats["samples"]}
+            report["category"][head.module] = {
+                "accuracy": stats["mean"],
+                "samples": stats["samples"],
+            }
         elif head.type == "point2d":
-            report["point2d"][head.module] = {"mean_px": stats["mean"], "sd_px": stats["sd"],
-                                              "samples": stats["samples"]}
+            report["point2d"][head.module] = {
+                "mean_px": stats["mean"],
+                "sd_px": stats["sd"],
+                "samples": stats["samples"],
+            }
         elif isinstance(head.supervision, FieldLabel) and head.supervision.key in EEF_FIELDS:
-            report["end_effector"][head.module] = {"mean_cm": stats["mean"],
-                                                   "sd_cm": stats["sd"],
-                                                   "samples": stats["samples"]}
+            report["end_effector"][head.module] = {
+                "mean_cm": stats["mean"],
+                "sd_cm": stats["sd"],
+                "samples": stats["samples"],
+            }
         else:
             report["other"][head.module] = {"mae": stats["mean"], "samples": stats["samples"]}
     return report
@@ -101,8 +122,10 @@ def inspect_policy(checkpoint: str, dataset: str, split: str = "auto",
 
 def render(report: dict[str, Any]) -> str:
     """The report as a Table III-style text block."""
-    lines = [f"{report['kind']} policy on {report['demos']} demos ({report['split']}, "
-             f"{report['samples']} steps) of {report['dataset']}"]
+    lines = [
+        f"{report['kind']} policy on {report['demos']} demos ({report['split']}, "
+        f"{report['samples']} steps) of {report['dataset']}"
+    ]
     for module, value in report["category"].items():
         lines.append(f"  {module:<12} category  accuracy {value['accuracy']:.1%}")
     for module, value in report["point2d"].items():

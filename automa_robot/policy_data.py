@@ -85,8 +85,9 @@ class Bindings:
         }
 
 
-def bind_inputs(plan: Plan, obs_keys: dict[str, tuple[int, ...]], camera: str, image: int
-                ) -> Bindings:
+def bind_inputs(
+    plan: Plan, obs_keys: dict[str, tuple[int, ...]], camera: str, image: int
+) -> Bindings:
     """Choose the dataset key of every input of `plan` (see the module docstring)."""
     inputs: dict[str, str] = {}
     resize: dict[str, tuple[int, int]] = {}
@@ -163,9 +164,7 @@ def read_demos(
         bindings = bind_inputs(plan, obs_keys, meta.camera, meta.image_size)
         if labels is not None:
             label_handle = _open_labels(Path(labels), hierarchy)
-        detect_modules = {
-            m.name: m for m in hierarchy.modules if isinstance(m.label, DetectLabel)
-        }
+        detect_modules = {m.name: m for m in hierarchy.modules if isinstance(m.label, DetectLabel)}
         field_keys = sorted(
             {m.label.key for m in hierarchy.modules if isinstance(m.label, FieldLabel)}
         )
@@ -182,8 +181,7 @@ def read_demos(
             if label_handle is not None:
                 targets.update(_stored_targets(label_handle, name, path))
             records.append(
-                _record(group, name, hierarchy, plan, bindings, targets, detect_modules,
-                        field_keys)
+                _record(group, name, hierarchy, plan, bindings, targets, detect_modules, field_keys)
             )
         settings = {
             "task": meta.task,

@@ -63,9 +63,7 @@ class DataConfig:
 
 
 def _robot_train_defaults() -> TrainConfig:
-    return TrainConfig(
-        steps=3000, batch_size=64, learning_rate=3e-4, warmup_steps=100, threads=2
-    )
+    return TrainConfig(steps=3000, batch_size=64, learning_rate=3e-4, warmup_steps=100, threads=2)
 
 
 @dataclass(frozen=True)
@@ -86,8 +84,7 @@ class RunConfig:
             raise ConfigError(f"mask must be hard, soft or none, got {self.mask!r}")
         if self.baseline is not None and self.baseline not in BASELINES:
             raise ConfigError(
-                f"baseline must be one of {', '.join(BASELINES)} (or absent), got "
-                f"{self.baseline!r}"
+                f"baseline must be one of {', '.join(BASELINES)} (or absent), got {self.baseline!r}"
             )
         for name in ("eval_every", "save_every"):
             if getattr(self, name) < 0:
@@ -116,8 +113,12 @@ class RunConfig:
         return asdict(self)
 
 
-_SECTIONS = {"model": ModelConfig, "train": TrainConfig, "data": DataConfig,
-             "image_bc": ImageBCConfig}
+_SECTIONS = {
+    "model": ModelConfig,
+    "train": TrainConfig,
+    "data": DataConfig,
+    "image_bc": ImageBCConfig,
+}
 
 
 def _build(cls: type, values: dict[str, Any], where: str) -> Any:
@@ -146,14 +147,17 @@ def config_from_dict(data: dict[str, Any], where: str = "config") -> RunConfig:
             loss = dict(values.pop("loss", {}) or {})
             stages = loss.pop("curriculum", ()) or ()
             curriculum = tuple(
-                _build(CurriculumStage, dict(s), f"{where} [train.loss.curriculum]")
-                for s in stages
+                _build(CurriculumStage, dict(s), f"{where} [train.loss.curriculum]") for s in stages
             )
-            values["loss"] = _build(LossConfig, {**loss, "curriculum": curriculum},
-                                    f"{where} [train.loss]")
+            values["loss"] = _build(
+                LossConfig, {**loss, "curriculum": curriculum}, f"{where} [train.loss]"
+            )
             values = {**asdict(_robot_train_defaults()), **values}
-            values["loss"] = values["loss"] if isinstance(values["loss"], LossConfig) else \
-                LossConfig(**values["loss"])
+            values["loss"] = (
+                values["loss"]
+                if isinstance(values["loss"], LossConfig)
+                else LossConfig(**values["loss"])
+            )
         parts[name] = _build(cls, values, f"{where} [{name}]")
     return _build(RunConfig, {**data, **parts}, where)
 
@@ -219,8 +223,9 @@ def init_world() -> World:
 class BatchPlan:
     """Global batch k: rows from seeded epochs, then this rank's slice, then augmentation."""
 
-    def __init__(self, plan: Any, demos: Demos, config: RunConfig, world: World,
-                 action_only: bool) -> None:
+    def __init__(
+        self, plan: Any, demos: Demos, config: RunConfig, world: World, action_only: bool
+    ) -> None:
         self.plan = plan
         self.demos = demos
         self.batch_size = config.train.batch_size
@@ -289,8 +294,9 @@ def _state_path(out: Path, step: int) -> Path:
     return out / "state" / f"step_{step:08d}.safetensors"
 
 
-def save_state(out: Path, step: int, optimizer: torch.optim.Optimizer, extra: dict[str, Any]
-               ) -> Path:
+def save_state(
+    out: Path, step: int, optimizer: torch.optim.Optimizer, extra: dict[str, Any]
+) -> Path:
     """Optimiser moments, torch's RNG and `extra` (JSON) at `step`, atomically."""
     from safetensors.torch import save
 
@@ -307,8 +313,10 @@ def save_state(out: Path, step: int, optimizer: torch.optim.Optimizer, extra: di
                 layout.setdefault(str(index), []).append(key)
             else:
                 scalars.setdefault(str(index), {})[key] = float(value)
-    groups = [{k: v for k, v in g.items() if k != "params"} | {"params": g["params"]}
-              for g in state["param_groups"]]
+    groups = [
+        {k: v for k, v in g.items() if k != "params"} | {"params": g["params"]}
+        for g in state["param_groups"]
+    ]
     meta = {"step": step, "param_groups": groups, "layout": layout, "scalars": scalars, **extra}
     path = _state_path(out, step)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -381,8 +389,9 @@ def _terms(scalars: dict[str, float]) -> dict[str, str]:
     return {key: f"{value:.3g}" for key, value in shown.items()}
 
 
-def build_policy(hierarchy: Hierarchy, config: RunConfig, init_from: str | None = None
-                 ) -> tuple[Any, Any]:
+def build_policy(
+    hierarchy: Hierarchy, config: RunConfig, init_from: str | None = None
+) -> tuple[Any, Any]:
     """(model, reuse plan or None) for the run's config."""
     from compiler.lower import lower
     from compiler.run import resolve_model_config, start_model
@@ -395,13 +404,23 @@ def build_policy(hierarchy: Hierarchy, config: RunConfig, init_from: str | None 
         plan = lower(hierarchy, "none")
         return build_image_bc(plan, config.image_bc), None
     started = start_model(
-        hierarchy, config.mask, resolve_model_config(config.model), init_from  # type: ignore
+        hierarchy,
+        config.mask,
+        resolve_model_config(config.model),
+        init_from,  # type: ignore
     )
     return started.model, started.reuse
 
 
-def save_weights(path: Path, model: Any, config: RunConfig, info: Any, step: int,
-                 metrics: dict[str, float], reuse: Any = None) -> None:
+def save_weights(
+    path: Path,
+    model: Any,
+    config: RunConfig,
+    info: Any,
+    step: int,
+    metrics: dict[str, float],
+    reuse: Any = None,
+) -> None:
     """latest/best in the checkpoint format (Image-BC: the baseline framing)."""
     from compiler.checkpoint import save_checkpoint
 
@@ -410,15 +429,22 @@ def save_weights(path: Path, model: Any, config: RunConfig, info: Any, step: int
 
         plan = model.plan
         save_baseline(
-            path, model,
-            hierarchy={"name": plan.hierarchy, "hash": plan.hash,
-                       "canonical_text": plan.canonical_text},
-            training=config.train.to_dict(), dataset=info.model_dump(mode="json"), step=step,
+            path,
+            model,
+            hierarchy={
+                "name": plan.hierarchy,
+                "hash": plan.hash,
+                "canonical_text": plan.canonical_text,
+            },
+            training=config.train.to_dict(),
+            dataset=info.model_dump(mode="json"),
+            step=step,
             metrics=metrics,
         )
         return
-    save_checkpoint(path, model, training=config.train, dataset=info, step=step,
-                    metrics=metrics, reuse=reuse)
+    save_checkpoint(
+        path, model, training=config.train, dataset=info, step=step, metrics=metrics, reuse=reuse
+    )
 
 
 def load_weights(path: Path, model: Any) -> int:
@@ -478,8 +504,12 @@ def train_policy(
     torch.set_num_threads(max(1, threads // world.size))
     model, reuse = build_policy(hierarchy, run_config, init_from)
     source = RobotSource(
-        dataset, hierarchy, model.plan, labels=run_config.data.labels,
-        val_fraction=run_config.data.val_fraction, split_seed=run_config.data.split_seed,
+        dataset,
+        hierarchy,
+        model.plan,
+        labels=run_config.data.labels,
+        val_fraction=run_config.data.val_fraction,
+        split_seed=run_config.data.split_seed,
         max_demos=run_config.data.max_demos,
     )
     info = source.info()
@@ -515,9 +545,12 @@ def train_policy(
             "config": config.to_dict(),
             "effective": run_config.to_dict(),
             "world_size": world.size,
-            "data": {"samples": len(train_demos), "val_samples": len(source._val),
-                     "train_demos": len(source.train_records),
-                     "val_demos": len(source.val_records)},
+            "data": {
+                "samples": len(train_demos),
+                "val_samples": len(source._val),
+                "train_demos": len(source.train_records),
+                "val_demos": len(source.val_records),
+            },
         }
         atomic_write_text(config_path, json.dumps(record, indent=2) + "\n")
         atomic_write_text(out / "hierarchy.hier", hierarchy_text(model))
@@ -528,8 +561,15 @@ def train_policy(
         from tqdm import tqdm
 
         label = run_config.baseline or hierarchy.name
-        bar = tqdm(total=run_config.train.steps, initial=start, desc=label, unit="step",
-                   file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
+        bar = tqdm(
+            total=run_config.train.steps,
+            initial=start,
+            desc=label,
+            unit="step",
+            file=sys.stderr,
+            dynamic_ncols=True,
+            smoothing=0.1,
+        )
     metrics: dict[str, float] = {}
     step = start
 
@@ -597,9 +637,17 @@ def train_policy(
             log.close()
     seconds = time.perf_counter() - begin
     result = PolicyRun(
-        out=out, steps=step, seconds=seconds, resumed_from=start, best=best, metrics=metrics,
-        latest=out / "latest.ckpt", best_path=out / "best.ckpt" if best["step"] else None,
-        samples=len(train_demos), val_samples=len(source._val), world=world.size,
+        out=out,
+        steps=step,
+        seconds=seconds,
+        resumed_from=start,
+        best=best,
+        metrics=metrics,
+        latest=out / "latest.ckpt",
+        best_path=out / "best.ckpt" if best["step"] else None,
+        samples=len(train_demos),
+        val_samples=len(source._val),
+        world=world.size,
         steps_per_second=(step - start) / seconds if seconds > 0 else 0.0,
     )
     if world.main:

@@ -71,11 +71,14 @@ class Policy:
         self.stats = dataset.normalisation
         self.action_mean, self.action_std = z_parameters(self.stats["action"])
         self.localisers = [
-            head.module for head in self.plan.heads
+            head.module
+            for head in self.plan.heads
             if head.type == "point2d"
-            and any(self.plan.input(s).type.kind == "image"
-                    for s in self.plan.module(head.module).sources
-                    if s in {i.name for i in self.plan.inputs})
+            and any(
+                self.plan.input(s).type.kind == "image"
+                for s in self.plan.module(head.module).sources
+                if s in {i.name for i in self.plan.inputs}
+            )
         ]
         self._torch = torch
 
@@ -117,9 +120,12 @@ class Policy:
                 tensor = torch.from_numpy(image)
                 if tuple(tensor.shape[2:]) != size:
                     mode = "area" if size[0] < tensor.shape[2] else "bilinear"
-                    tensor = torch.nn.functional.interpolate(
-                        tensor.float(), size=size, mode=mode
-                    ).round().clamp(0, 255).to(torch.uint8)
+                    tensor = (
+                        torch.nn.functional.interpolate(tensor.float(), size=size, mode=mode)
+                        .round()
+                        .clamp(0, 255)
+                        .to(torch.uint8)
+                    )
                 found[item.name] = tensor
             else:
                 if key == EEF_POSE_KEY:
@@ -132,8 +138,9 @@ class Policy:
                 )
         return found
 
-    def act(self, obs: dict[str, Any], instruction: str, task_env: Any,
-            attention: bool = False) -> tuple[np.ndarray, dict[str, Any]]:
+    def act(
+        self, obs: dict[str, Any], instruction: str, task_env: Any, attention: bool = False
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         """(action in the env's units, extras: attention maps and localiser points)."""
         torch = self._torch
         inputs = self.inputs(obs, instruction, task_env)
@@ -145,7 +152,8 @@ class Policy:
         if attention and self.kind != "image-bc":
             extras["attention"] = {m: self.attention_map(output, m) for m in self.localisers}
             extras["points"] = {
-                m: output.predictions[m][0].numpy().tolist() for m in self.localisers
+                m: output.predictions[m][0].numpy().tolist()
+                for m in self.localisers
                 if m in output.predictions
             }
         return action, extras
@@ -156,9 +164,9 @@ class Policy:
         if weights is None:
             return None
         image = next(
-            self.plan.input(s) for s in self.plan.module(module).sources
-            if s in {i.name for i in self.plan.inputs}
-            and self.plan.input(s).type.kind == "image"
+            self.plan.input(s)
+            for s in self.plan.module(module).sources
+            if s in {i.name for i in self.plan.inputs} and self.plan.input(s).type.kind == "image"
         )
         rows, columns = image.type.grid  # type: ignore[union-attr]
         block = weights[0, :, image.start : image.start + image.count].mean(0)
@@ -182,8 +190,9 @@ def eef_pose(task_env: Any, obs: dict[str, Any]) -> np.ndarray:
 # -- drawing ----------------------------------------------------------------------------
 
 
-def draw_attention(frame: np.ndarray, extras: dict[str, Any], scale: int = 3,
-                   caption: str | None = None) -> np.ndarray:
+def draw_attention(
+    frame: np.ndarray, extras: dict[str, Any], scale: int = 3, caption: str | None = None
+) -> np.ndarray:
     """The frame upscaled, each localiser's attention as a tinted heat map, its point as a
     ring, and an optional caption band."""
     from PIL import Image, ImageDraw
@@ -200,12 +209,15 @@ def draw_attention(frame: np.ndarray, extras: dict[str, Any], scale: int = 3,
         # Relative to the map's own range: uniform attention draws nothing.
         spread = float(heat.max() - heat.min())
         relative = (heat - heat.min()) / spread if spread > 1e-6 else np.zeros_like(heat)
-        mask = np.asarray(
-            Image.fromarray((relative * 255).astype(np.uint8)).resize(
-                (width * scale, height * scale), Image.BILINEAR
-            ),
-            dtype=np.float32,
-        )[..., None] / 255.0
+        mask = (
+            np.asarray(
+                Image.fromarray((relative * 255).astype(np.uint8)).resize(
+                    (width * scale, height * scale), Image.BILINEAR
+                ),
+                dtype=np.float32,
+            )[..., None]
+            / 255.0
+        )
         base = base * (1 - 0.55 * mask) + colour * 0.55 * mask
     image = Image.fromarray(base.clip(0, 255).astype(np.uint8))
     pen = ImageDraw.Draw(image)
@@ -234,8 +246,14 @@ def save_gif(path: Path, frames: list[np.ndarray], fps: int = 10) -> None:
 
     images = [Image.fromarray(f) for f in frames]
     buffer = io.BytesIO()
-    images[0].save(buffer, format="GIF", save_all=True, append_images=images[1:],
-                   duration=int(1000 / fps), loop=0)
+    images[0].save(
+        buffer,
+        format="GIF",
+        save_all=True,
+        append_images=images[1:],
+        duration=int(1000 / fps),
+        loop=0,
+    )
     atomic_write_bytes(path, buffer.getvalue())
 
 
@@ -297,8 +315,7 @@ def trial_seeds(count: int, base: int, exclude: set[int]) -> list[int]:
 _worker: dict[str, Any] = {}
 
 
-def _init(checkpoint: str, task: str, robot: str, image: int, camera: str, threads: int
-          ) -> None:
+def _init(checkpoint: str, task: str, robot: str, image: int, camera: str, threads: int) -> None:
     import torch
 
     from automa_robot.tasks import TaskEnv
@@ -309,8 +326,9 @@ def _init(checkpoint: str, task: str, robot: str, image: int, camera: str, threa
     _worker["env"] = TaskEnv(task, robot, image, camera)
 
 
-def run_trial(index: int, seed: int, video_dir: str | None, max_steps: int | None = None
-              ) -> tuple[Trial, list[np.ndarray]]:
+def run_trial(
+    index: int, seed: int, video_dir: str | None, max_steps: int | None = None
+) -> tuple[Trial, list[np.ndarray]]:
     """One episode in this process's env; returns the trial and (with video) its frames."""
     policy: Policy = _worker["policy"]
     task_env = _worker["env"]
@@ -329,19 +347,26 @@ def run_trial(index: int, seed: int, video_dir: str | None, max_steps: int | Non
     for steps in range(1, limit + 1):
         obs = task_env.last_obs
         started = time.perf_counter()
-        action, extras = policy.act(obs, episode.instruction, task_env,
-                                    attention=video_dir is not None)
+        action, extras = policy.act(
+            obs, episode.instruction, task_env, attention=video_dir is not None
+        )
         timings.append((time.perf_counter() - started) * 1000.0)
         if video_dir is not None and image_key in obs:
-            frames.append(draw_attention(obs[image_key], extras,
-                                         caption=f"{episode.instruction}  t={steps - 1}"))
+            frames.append(
+                draw_attention(
+                    obs[image_key], extras, caption=f"{episode.instruction}  t={steps - 1}"
+                )
+            )
         task_env.step(action)
         if task_env.success():
             success = True
             break
     if video_dir is not None and image_key in task_env.last_obs:
-        last = draw_attention(task_env.last_obs[image_key], {},
-                              caption=f"{'success' if success else 'failure'} t={steps}")
+        last = draw_attention(
+            task_env.last_obs[image_key],
+            {},
+            caption=f"{'success' if success else 'failure'} t={steps}",
+        )
         frames.extend([last] * 5)
     video = None
     if video_dir is not None and frames:
@@ -349,8 +374,16 @@ def run_trial(index: int, seed: int, video_dir: str | None, max_steps: int | Non
         path.parent.mkdir(parents=True, exist_ok=True)
         save_gif(path, frames)
         video = str(path)
-    trial = Trial(index, seed, episode.instruction, success, steps,
-                  time.perf_counter() - begin, float(np.mean(timings)), video)
+    trial = Trial(
+        index,
+        seed,
+        episode.instruction,
+        success,
+        steps,
+        time.perf_counter() - begin,
+        float(np.mean(timings)),
+        video,
+    )
     return trial, frames
 
 
@@ -387,10 +420,10 @@ def evaluate_policy(
     camera = details.get("camera", "agentview")
     exclude = {int(s) for s in details.get("demo_seeds", [])}
     seeds = trial_seeds(trials, seed, exclude)
-    with_video = set(range(trials if videos is None else min(videos, trials))) \
-        if video_dir else set()
-    jobs = [(i, s, video_dir if i in with_video else None, max_steps)
-            for i, s in enumerate(seeds)]
+    with_video = (
+        set(range(trials if videos is None else min(videos, trials))) if video_dir else set()
+    )
+    jobs = [(i, s, video_dir if i in with_video else None, max_steps) for i, s in enumerate(seeds)]
     results: list[Trial] = []
     first_frames: list[np.ndarray] = []
     log = None
@@ -424,9 +457,12 @@ def evaluate_policy(
 
             context = multiprocessing.get_context("spawn")
             per = max(1, threads // workers)
-            with ProcessPoolExecutor(workers, mp_context=context, initializer=_init,
-                                     initargs=(checkpoint, task, robot, image, camera, per)
-                                     ) as pool:
+            with ProcessPoolExecutor(
+                workers,
+                mp_context=context,
+                initializer=_init,
+                initargs=(checkpoint, task, robot, image, camera, per),
+            ) as pool:
                 for trial, _ in pool.map(_pool_trial, jobs):
                     record(trial)
     finally:
@@ -436,13 +472,20 @@ def evaluate_policy(
     successes = sum(t.success for t in results)
     timings = [t.policy_ms for t in results]
     report = EvalReport(
-        checkpoint=str(checkpoint), kind=policy.kind, task=task, robot=robot, trials=len(results),
-        successes=successes, success_rate=successes / max(1, len(results)),
+        checkpoint=str(checkpoint),
+        kind=policy.kind,
+        task=task,
+        robot=robot,
+        trials=len(results),
+        successes=successes,
+        success_rate=successes / max(1, len(results)),
         wilson_95=wilson_interval(successes, len(results)),
         policy_ms_per_step=float(np.mean(timings)) if timings else 0.0,
         policy_ms_p95=float(np.percentile(timings, 95)) if timings else 0.0,
-        env_steps=sum(t.steps for t in results), seconds=time.perf_counter() - begin,
-        seed_stream=EVAL_STREAM + seed, trial_log=trial_log,
+        env_steps=sum(t.steps for t in results),
+        seconds=time.perf_counter() - begin,
+        seed_stream=EVAL_STREAM + seed,
+        trial_log=trial_log,
         videos=[t.video for t in results if t.video],
     )
     return report, results, first_frames

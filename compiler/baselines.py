@@ -94,8 +94,9 @@ class ImageBC(nn.Module):
         images = [i for i in plan.inputs if i.type.kind == "image"]
         texts = [i for i in plan.inputs if i.type.kind == "text"]
         if len(images) != 1:
-            raise ConfigError(f"Image-BC needs exactly one image input; `{plan.hierarchy}` has "
-                              f"{len(images)}")
+            raise ConfigError(
+                f"Image-BC needs exactly one image input; `{plan.hierarchy}` has {len(images)}"
+            )
         self.image_name = images[0].name
         self.text_names = [t.name for t in texts]
         self.vector_names = [i.name for i in plan.inputs if i.type.kind == "vector"]
@@ -151,8 +152,9 @@ class ImageBC(nn.Module):
             return torch.zeros(batch, self.config.text_width, device=device)
         return torch.cat(pooled, dim=-1)
 
-    def forward(self, inputs: dict[str, Any], need_attention: bool = False, **_: Any
-                ) -> ModelOutput:
+    def forward(
+        self, inputs: dict[str, Any], need_attention: bool = False, **_: Any
+    ) -> ModelOutput:
         """The action for a batch; `need_attention` is accepted and ignored (no attention)."""
         device = self.head[0].weight.device
         images = inputs[self.image_name].to(device)

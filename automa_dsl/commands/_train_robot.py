@@ -61,9 +61,25 @@ def robot_config(args: argparse.Namespace) -> Any:
 
 
 def _given(args: argparse.Namespace) -> list[str]:
-    names = ("config", "width", "heads", "text_encoder", "init_seed", "mask", "steps",
-             "batch_size", "lr", "threads", "eval_every", "save_every", "baseline", "labels",
-             "max_demos", "init_from", "seed")
+    names = (
+        "config",
+        "width",
+        "heads",
+        "text_encoder",
+        "init_seed",
+        "mask",
+        "steps",
+        "batch_size",
+        "lr",
+        "threads",
+        "eval_every",
+        "save_every",
+        "baseline",
+        "labels",
+        "max_demos",
+        "init_from",
+        "seed",
+    )
     return [f"--{n.replace('_', '-')}" for n in names if getattr(args, n, None) is not None]
 
 
@@ -106,8 +122,13 @@ def run_robot(args: argparse.Namespace, hierarchy: Hierarchy) -> int:
             file=sys.stderr,
         )
         return 130
-    except (ConfigError, PolicyDataError, CheckpointError, BaselineCheckpointError,
-            ReuseError) as error:
+    except (
+        ConfigError,
+        PolicyDataError,
+        CheckpointError,
+        BaselineCheckpointError,
+        ReuseError,
+    ) as error:
         raise CommandError(str(error)) from None
     except OSError as error:
         raise CommandError(
@@ -141,8 +162,9 @@ def run_robot(args: argparse.Namespace, hierarchy: Hierarchy) -> int:
         if result.metrics:
             shown = ", ".join(f"{k} {v:.3g}" for k, v in sorted(result.metrics.items()))
             lines.append(f"validation: {shown}")
-        lines.append(f"wrote {result.latest}" + (
-            f" and {result.best_path} (step {result.best['step']})" if result.best_path else ""
-        ))
+        lines.append(
+            f"wrote {result.latest}"
+            + (f" and {result.best_path} (step {result.best['step']})" if result.best_path else "")
+        )
         print("\n".join(lines))
     return EXIT_OK

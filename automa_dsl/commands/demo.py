@@ -47,9 +47,16 @@ def run(args: argparse.Namespace) -> int:
         if getattr(args, flag) < 1:
             raise CommandError(f"--{flag.replace('_', '-')} must be at least 1")
     config = DemoConfig(
-        demos=args.demos, steps=args.steps, batch_size=args.batch_size, trials=args.trials,
-        image=args.image, workers=args.workers, videos=args.videos, out=Path(args.out),
-        data=Path(args.data), seed=args.seed,
+        demos=args.demos,
+        steps=args.steps,
+        batch_size=args.batch_size,
+        trials=args.trials,
+        image=args.image,
+        workers=args.workers,
+        videos=args.videos,
+        out=Path(args.out),
+        data=Path(args.data),
+        seed=args.seed,
     )
     say = (lambda line: print(line, file=sys.stderr)) if args.json else print
     try:

@@ -32,8 +32,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch threads in all (1)")
     parser.add_argument("--max-steps", type=int, help="step limit (default: the task's)")
     parser.add_argument(
-        "--log", metavar="FILE", help="per-trial JSON lines (default: beside CKPT, "
-        "eval_<task>.jsonl)"
+        "--log",
+        metavar="FILE",
+        help="per-trial JSON lines (default: beside CKPT, eval_<task>.jsonl)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -45,8 +46,11 @@ def run(args: argparse.Namespace) -> int:
     from automa_robot.rollout import Policy, PolicyError, evaluate_policy
     from automa_robot.tasks import TASKS
 
-    for flag, value in (("--trials", args.trials), ("--workers", args.workers),
-                        ("--threads", args.threads)):
+    for flag, value in (
+        ("--trials", args.trials),
+        ("--workers", args.workers),
+        ("--threads", args.threads),
+    ):
         if value < 1:
             raise CommandError(f"{flag} must be at least 1, got {value}")
     try:
@@ -61,20 +65,37 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         from tqdm import tqdm
 
-        bar = tqdm(total=args.trials, desc=f"eval {task}", unit="trial", file=sys.stderr,
-                   dynamic_ncols=True)
+        bar = tqdm(
+            total=args.trials,
+            desc=f"eval {task}",
+            unit="trial",
+            file=sys.stderr,
+            dynamic_ncols=True,
+        )
 
     def progress(trial, done) -> None:  # noqa: ANN001
         if bar is not None:
-            bar.set_postfix(success=f"{sum(t.success for t in done)}/{len(done)}",
-                            ms=f"{trial.policy_ms:.1f}", refresh=False)
+            bar.set_postfix(
+                success=f"{sum(t.success for t in done)}/{len(done)}",
+                ms=f"{trial.policy_ms:.1f}",
+                refresh=False,
+            )
             bar.update(1)
 
     try:
         report, _, _ = evaluate_policy(
-            args.checkpoint, task, args.trials, robot=args.robot, video_dir=args.video,
-            videos=args.videos, trial_log=log, seed=args.seed, workers=args.workers,
-            threads=args.threads, max_steps=args.max_steps, on_trial=progress,
+            args.checkpoint,
+            task,
+            args.trials,
+            robot=args.robot,
+            video_dir=args.video,
+            videos=args.videos,
+            trial_log=log,
+            seed=args.seed,
+            workers=args.workers,
+            threads=args.threads,
+            max_steps=args.max_steps,
+            on_trial=progress,
         )
     except PolicyError as error:
         raise CommandError(str(error)) from None
@@ -96,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
             f"policy {report.policy_ms_per_step:.1f} ms per control step "
             f"(p95 {report.policy_ms_p95:.1f}); {report.kind} policy, no LLM/VLM at run time"
         )
-        print(f"wrote {log} and {summary_path}" + (f"; videos in {args.video}" if args.video
-                                                    else ""))
+        print(
+            f"wrote {log} and {summary_path}" + (f"; videos in {args.video}" if args.video else "")
+        )
     return EXIT_OK

@@ -21,7 +21,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("checkpoint", metavar="CKPT")
     parser.add_argument("--data", required=True, metavar="DATASET", help="a robot dataset")
     parser.add_argument(
-        "--split", choices=("auto", "val", "all"), default="auto",
+        "--split",
+        choices=("auto", "val", "all"),
+        default="auto",
         help="val: the run's validation demos; all: every demo; auto (default): val when "
         "DATASET is the training dataset, else all",
     )

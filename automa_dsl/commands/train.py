@@ -85,17 +85,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     model.add_argument("--mask", choices=("hard", "soft", "none"), help="mask mode (hard)")
 
     training = parser.add_argument_group("training")
-    training.add_argument(
-        "--steps", type=int, help="optimiser steps (1000; --data: 3000)"
-    )
-    training.add_argument(
-        "--batch-size", type=int, help="samples per step (32; --data: 64)"
-    )
+    training.add_argument("--steps", type=int, help="optimiser steps (1000; --data: 3000)")
+    training.add_argument("--batch-size", type=int, help="samples per step (32; --data: 64)")
     training.add_argument("--lr", type=float, help="peak learning rate (1e-3; --data: 3e-4)")
     training.add_argument("--seed", type=int, help="seed of the batch order (0)")
-    training.add_argument(
-        "--threads", type=int, help="torch threads (default: torch's; --data: 2)"
-    )
+    training.add_argument("--threads", type=int, help="torch threads (default: torch's; --data: 2)")
     training.add_argument(
         "--eval-every",
         type=int,

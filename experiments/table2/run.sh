@@ -22,6 +22,7 @@ for method in $METHODS; do
   run="runs/$TASK-$method"
   flags=()
   [ "$method" != automa ] && flags=(--baseline "$method")
+  [ "$method" = image-bc ] && flags+=(--config experiments/table2/image_bc.toml)
   if [ ! -f "$run/run.json" ]; then
     resume=()
     [ -f "$run/latest.ckpt" ] && resume=(--resume)

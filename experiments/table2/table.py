@@ -23,9 +23,11 @@ def _read(path: Path) -> dict | None:
 
 
 def main() -> None:
-    rows = ["| method | task | ours: success (95% Wilson) | trials | paper | demos | steps | "
-            "train wall time (2 cores) | image | policy ms/step |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
+    rows = [
+        "| method | task | ours: success (95% Wilson) | trials | paper | demos | steps | "
+        "train wall time (2 cores) | image | policy ms/step |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for task in TASKS:
         collect = _read(LOGS / f"collect_{task}.json")
         for method, name in METHODS.items():

@@ -13,19 +13,25 @@ import pytest
 
 from tests.train.conftest import LIFT, ROOT, TINY
 
-ARGS = ["--steps", "6", "--batch-size", "8", "--save-every", "0", "--eval-every", "0",
-        "--quiet"]
+ARGS = ["--steps", "6", "--batch-size", "8", "--save-every", "0", "--eval-every", "0", "--quiet"]
 
 
 def _train(prefix: list[str], data: Path, out: Path) -> None:
     env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
-    subprocess.run([*prefix, "train", str(LIFT), "--data", str(data), "--out", str(out),
-                    *ARGS, *TINY], env=env, cwd=ROOT, check=True, stdout=subprocess.DEVNULL,
-                   timeout=600)
+    subprocess.run(
+        [*prefix, "train", str(LIFT), "--data", str(data), "--out", str(out), *ARGS, *TINY],
+        env=env,
+        cwd=ROOT,
+        check=True,
+        stdout=subprocess.DEVNULL,
+        timeout=600,
+    )
 
 
-@pytest.mark.skipif(shutil.which("torchrun", path=str(Path(sys.executable).parent)) is None,
-                    reason="torchrun is not installed beside this python")
+@pytest.mark.skipif(
+    shutil.which("torchrun", path=str(Path(sys.executable).parent)) is None,
+    reason="torchrun is not installed beside this python",
+)
 def test_two_processes_match_one(lift_data: Path, tmp_path: Path) -> None:
     import torch
 
@@ -33,8 +39,11 @@ def test_two_processes_match_one(lift_data: Path, tmp_path: Path) -> None:
 
     torchrun = str(Path(sys.executable).parent / "torchrun")
     _train([sys.executable, "-m", "automa_dsl.cli"], lift_data, tmp_path / "one")
-    _train([torchrun, "--standalone", "--nproc-per-node", "2", "-m", "automa_dsl.cli"],
-           lift_data, tmp_path / "two")
+    _train(
+        [torchrun, "--standalone", "--nproc-per-node", "2", "-m", "automa_dsl.cli"],
+        lift_data,
+        tmp_path / "two",
+    )
     import json
 
     assert json.loads((tmp_path / "two" / "config.json").read_text())["world_size"] == 2

@@ -19,29 +19,59 @@ def _one_line(capsys: pytest.CaptureFixture, command: str) -> str:
 @pytest.fixture(scope="module")
 def run(lift_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("errors") / "run"
-    assert automa("train", str(LIFT), "--data", str(lift_data), "--steps", "1",
-                  "--batch-size", "2", "--out", str(out), "--quiet", *TINY) == 0
+    assert (
+        automa(
+            "train",
+            str(LIFT),
+            "--data",
+            str(lift_data),
+            "--steps",
+            "1",
+            "--batch-size",
+            "2",
+            "--out",
+            str(out),
+            "--quiet",
+            *TINY,
+        )
+        == 0
+    )
     return out
 
 
 def test_not_a_dataset(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     junk = tmp_path / "junk.hdf5"
     junk.write_text("not hdf5")
-    assert automa("train", str(LIFT), "--data", str(junk), "--out", str(tmp_path / "r"),
-                  "--quiet") == 2
+    assert (
+        automa("train", str(LIFT), "--data", str(junk), "--out", str(tmp_path / "r"), "--quiet")
+        == 2
+    )
     assert "not a readable HDF5 file" in _one_line(capsys, "train")
 
 
-def test_dataset_of_another_task(lift_data: Path, tmp_path: Path,
-                                 capsys: pytest.CaptureFixture) -> None:
+def test_dataset_of_another_task(
+    lift_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
     stack = ROOT / "hierarchies" / "stack.hier"
-    assert automa("train", str(stack), "--data", str(lift_data), "--out", str(tmp_path / "r"),
-                  "--quiet", *TINY) == 2
+    assert (
+        automa(
+            "train",
+            str(stack),
+            "--data",
+            str(lift_data),
+            "--out",
+            str(tmp_path / "r"),
+            "--quiet",
+            *TINY,
+        )
+        == 2
+    )
     assert "automa check stack.hier --data" in _one_line(capsys, "train")
 
 
-def test_truncated_checkpoint(run: Path, tmp_path: Path, capsys: pytest.CaptureFixture,
-                              lift_data: Path) -> None:
+def test_truncated_checkpoint(
+    run: Path, tmp_path: Path, capsys: pytest.CaptureFixture, lift_data: Path
+) -> None:
     data = (run / "latest.ckpt").read_bytes()
     cut = tmp_path / "cut.ckpt"
     cut.write_bytes(data[: len(data) // 2])
@@ -51,32 +81,94 @@ def test_truncated_checkpoint(run: Path, tmp_path: Path, capsys: pytest.CaptureF
     assert "truncated" in _one_line(capsys, "inspect")
 
 
-def test_resume_errors(run: Path, tmp_path: Path, lift_data: Path,
-                       capsys: pytest.CaptureFixture) -> None:
-    assert automa("train", str(LIFT), "--data", str(lift_data), "--out", str(tmp_path / "none"),
-                  "--resume", "--quiet") == 2
+def test_resume_errors(
+    run: Path, tmp_path: Path, lift_data: Path, capsys: pytest.CaptureFixture
+) -> None:
+    assert (
+        automa(
+            "train",
+            str(LIFT),
+            "--data",
+            str(lift_data),
+            "--out",
+            str(tmp_path / "none"),
+            "--resume",
+            "--quiet",
+        )
+        == 2
+    )
     assert "cannot resume" in _one_line(capsys, "train")
-    assert automa("train", str(LIFT), "--data", str(lift_data), "--out", str(run),
-                  "--resume", "--steps", "9", "--quiet") == 2
+    assert (
+        automa(
+            "train",
+            str(LIFT),
+            "--data",
+            str(lift_data),
+            "--out",
+            str(run),
+            "--resume",
+            "--steps",
+            "9",
+            "--quiet",
+        )
+        == 2
+    )
     assert "drop --steps" in _one_line(capsys, "train")
-    assert automa("train", str(LIFT), "--data", str(lift_data), "--out", str(run),
-                  "--quiet", *TINY) == 2
+    assert (
+        automa("train", str(LIFT), "--data", str(lift_data), "--out", str(run), "--quiet", *TINY)
+        == 2
+    )
     assert "already holds a run" in _one_line(capsys, "train")
 
 
 def test_bad_config(tmp_path: Path, lift_data: Path, capsys: pytest.CaptureFixture) -> None:
     config = tmp_path / "run.toml"
     config.write_text("[train]\nstepz = 3\n")
-    assert automa("train", str(LIFT), "--data", str(lift_data), "--config", str(config),
-                  "--out", str(tmp_path / "r"), "--quiet") == 2
+    assert (
+        automa(
+            "train",
+            str(LIFT),
+            "--data",
+            str(lift_data),
+            "--config",
+            str(config),
+            "--out",
+            str(tmp_path / "r"),
+            "--quiet",
+        )
+        == 2
+    )
     assert "unknown key stepz" in _one_line(capsys, "train")
     config.write_text("[train]\nlearning_rate = 7.0\n")
-    assert automa("train", str(LIFT), "--data", str(lift_data), "--config", str(config),
-                  "--out", str(tmp_path / "r"), "--quiet") == 2
+    assert (
+        automa(
+            "train",
+            str(LIFT),
+            "--data",
+            str(lift_data),
+            "--config",
+            str(config),
+            "--out",
+            str(tmp_path / "r"),
+            "--quiet",
+        )
+        == 2
+    )
     assert "learning_rate" in _one_line(capsys, "train")
 
 
 def test_robot_flags_need_data(capsys: pytest.CaptureFixture, tmp_path: Path) -> None:
-    assert automa("train", str(ROOT / "hierarchies" / "synthetic.hier"), "--synthetic", "pick",
-                  "--baseline", "modattn", "--out", str(tmp_path / "r")) == 2
+    assert (
+        automa(
+            "train",
+            str(ROOT / "hierarchies" / "synthetic.hier"),
+            "--synthetic",
+            "pick",
+            "--baseline",
+            "modattn",
+            "--out",
+            str(tmp_path / "r"),
+        )
+        == 2
+    )
     assert "--baseline applies to --data" in _one_line(capsys, "train")

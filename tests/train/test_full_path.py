@@ -13,9 +13,24 @@ from tests.train.conftest import LIFT, TINY, automa
 @pytest.fixture(scope="module")
 def trained(lift_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("runs") / "lift"
-    status = automa("train", str(LIFT), "--data", str(lift_data), "--steps", "4",
-                    "--batch-size", "4", "--eval-every", "2", "--save-every", "2",
-                    "--out", str(out), "--quiet", *TINY)
+    status = automa(
+        "train",
+        str(LIFT),
+        "--data",
+        str(lift_data),
+        "--steps",
+        "4",
+        "--batch-size",
+        "4",
+        "--eval-every",
+        "2",
+        "--save-every",
+        "2",
+        "--out",
+        str(out),
+        "--quiet",
+        *TINY,
+    )
     assert status == 0
     return out
 
@@ -24,8 +39,14 @@ def test_train_writes_a_readable_run(trained: Path) -> None:
     from automa_robot.policy_train import config_from_dict
     from compiler.checkpoint import read_checkpoint
 
-    for name in ("config.json", "log.jsonl", "latest.ckpt", "best.ckpt", "run.json",
-                 "hierarchy.hier"):
+    for name in (
+        "config.json",
+        "log.jsonl",
+        "latest.ckpt",
+        "best.ckpt",
+        "run.json",
+        "hierarchy.hier",
+    ):
         assert (trained / name).stat().st_size > 0, name
     latest = read_checkpoint(trained / "latest.ckpt")
     assert latest.meta.step == 4
@@ -50,8 +71,18 @@ def test_eval_writes_trials_and_a_video(trained: Path, capsys: pytest.CaptureFix
     from PIL import Image
 
     videos = trained / "videos"
-    status = automa("eval", str(trained / "latest.ckpt"), "--trials", "1", "--max-steps", "3",
-                    "--video", str(videos), "--quiet", "--json")
+    status = automa(
+        "eval",
+        str(trained / "latest.ckpt"),
+        "--trials",
+        "1",
+        "--max-steps",
+        "3",
+        "--video",
+        str(videos),
+        "--quiet",
+        "--json",
+    )
     assert status == 0
     report = json.loads(capsys.readouterr().out)
     assert report["trials"] == 1 and report["task"] == "lift"
@@ -64,8 +95,9 @@ def test_eval_writes_trials_and_a_video(trained: Path, capsys: pytest.CaptureFix
     assert gif.n_frames >= 3 and gif.size[0] == 64 * 3
 
 
-def test_inspect_reports_table_three(trained: Path, lift_data: Path,
-                                     capsys: pytest.CaptureFixture) -> None:
+def test_inspect_reports_table_three(
+    trained: Path, lift_data: Path, capsys: pytest.CaptureFixture
+) -> None:
     status = automa("inspect", str(trained / "latest.ckpt"), "--data", str(lift_data), "--json")
     assert status == 0
     report = json.loads(capsys.readouterr().out)
@@ -82,8 +114,19 @@ def test_baselines_train_and_load(lift_data: Path, tmp_path: Path) -> None:
     for baseline in ("modattn", "image-bc"):
         out = tmp_path / baseline
         extra = ["--batch-size", "2", "--steps", "2"]
-        status = automa("train", str(LIFT), "--data", str(lift_data), "--baseline", baseline,
-                        "--out", str(out), "--quiet", *extra, *TINY)
+        status = automa(
+            "train",
+            str(LIFT),
+            "--data",
+            str(lift_data),
+            "--baseline",
+            baseline,
+            "--out",
+            str(out),
+            "--quiet",
+            *extra,
+            *TINY,
+        )
         assert status == 0, baseline
         policy = Policy.load(out / "latest.ckpt")
         assert policy.kind == baseline

@@ -18,13 +18,35 @@ STEPS = 30
 
 
 def _command(data: Path, out: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "automa_dsl.cli", "train", str(LIFT), "--data", str(data),
-            "--out", str(out), "--quiet", *extra]
+    return [
+        sys.executable,
+        "-m",
+        "automa_dsl.cli",
+        "train",
+        str(LIFT),
+        "--data",
+        str(data),
+        "--out",
+        str(out),
+        "--quiet",
+        *extra,
+    ]
 
 
 def _fresh(data: Path, out: Path) -> list[str]:
-    return _command(data, out, "--steps", str(STEPS), "--batch-size", "4", "--save-every", "5",
-                    "--eval-every", "10", *TINY)
+    return _command(
+        data,
+        out,
+        "--steps",
+        str(STEPS),
+        "--batch-size",
+        "4",
+        "--save-every",
+        "5",
+        "--eval-every",
+        "10",
+        *TINY,
+    )
 
 
 def _env() -> dict[str, str]:
@@ -41,8 +63,9 @@ def _logged_step(out: Path) -> int:
 
 
 def _stop_at(command: list[str], out: Path, step: int, sig: int) -> int:
-    process = subprocess.Popen(command, env=_env(), cwd=ROOT, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.PIPE)
+    process = subprocess.Popen(
+        command, env=_env(), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
     deadline = time.monotonic() + 240
     while _logged_step(out) < step:
         assert process.poll() is None, process.stderr.read().decode()
@@ -67,8 +90,9 @@ def _step_lines(out: Path) -> list[dict]:
 @pytest.fixture(scope="module")
 def reference(lift_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("resume") / "straight"
-    subprocess.run(_fresh(lift_data, out), env=_env(), cwd=ROOT, check=True,
-                   stdout=subprocess.DEVNULL)
+    subprocess.run(
+        _fresh(lift_data, out), env=_env(), cwd=ROOT, check=True, stdout=subprocess.DEVNULL
+    )
     return out
 
 
@@ -77,8 +101,9 @@ def reference(lift_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path
     [signal.SIGKILL, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)],
     ids=["kill", "term"],
 )
-def test_resume_matches_an_uninterrupted_run(reference: Path, lift_data: Path, tmp_path: Path,
-                                             sig: int) -> None:
+def test_resume_matches_an_uninterrupted_run(
+    reference: Path, lift_data: Path, tmp_path: Path, sig: int
+) -> None:
     import torch
 
     out = tmp_path / "run"
@@ -91,8 +116,13 @@ def test_resume_matches_an_uninterrupted_run(reference: Path, lift_data: Path, t
 
     stopped = read_checkpoint(out / "latest.ckpt").meta.step
     assert 0 < stopped < STEPS
-    subprocess.run(_command(lift_data, out, "--resume"), env=_env(), cwd=ROOT, check=True,
-                   stdout=subprocess.DEVNULL)
+    subprocess.run(
+        _command(lift_data, out, "--resume"),
+        env=_env(),
+        cwd=ROOT,
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )
     expected, found = _weights(reference), _weights(out)
     assert expected.keys() == found.keys()
     for name in expected:

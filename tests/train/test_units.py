@@ -41,12 +41,20 @@ def test_shift_moves_point_labels_with_the_image() -> None:
     plan = lower(analyse_path(LIFT).hierarchy, "hard")
     images = np.zeros((1, 3, 128, 128), np.uint8)
     images[0, :, 60, 70] = 255  # one bright pixel at (u, v) = (70, 60)
-    demos = Demos(["lift the red block"], {"Image": images, "EE": np.zeros((1, 7), np.float32)},
-                  np.zeros((1, 7), np.float32), [{"red": (70.0, 60.0)}],
-                  {"robot0_eef_pose": np.zeros((1, 7), np.float32)})
+    demos = Demos(
+        ["lift the red block"],
+        {"Image": images, "EE": np.zeros((1, 7), np.float32)},
+        np.zeros((1, 7), np.float32),
+        [{"red": (70.0, 60.0)}],
+        {"robot0_eef_pose": np.zeros((1, 7), np.float32)},
+    )
     config = RunConfig()
-    config = type(config)(**{**config.__dict__, "train": type(config.train)(
-        **{**config.train.__dict__, "batch_size": 1})})
+    config = type(config)(
+        **{
+            **config.__dict__,
+            "train": type(config.train)(**{**config.train.__dict__, "batch_size": 1}),
+        }
+    )
     batches = BatchPlan(plan, demos, config, World(), action_only=False)
     for step in range(5):
         batch = batches(step)
@@ -76,9 +84,13 @@ def test_image_bc_shapes() -> None:
 
     plan = lower(analyse_path(LIFT).hierarchy, "none")
     model = build_image_bc(plan, ImageBCConfig(base_width=16, text_encoder="learned"))
-    out = model({"Lang": ["lift the red block"] * 2,
-                 "Image": torch.zeros(2, 3, 128, 128, dtype=torch.uint8),
-                 "EE": torch.zeros(2, 7)})
+    out = model(
+        {
+            "Lang": ["lift the red block"] * 2,
+            "Image": torch.zeros(2, 3, 128, 128, dtype=torch.uint8),
+            "EE": torch.zeros(2, 7),
+        }
+    )
     assert out.predictions["CTRL"].shape == (2, 7)
     blocks = [b for b in model.blocks]
     assert len(blocks) == 8  # ResNet-18: BasicBlock x [2, 2, 2, 2]
