@@ -178,7 +178,7 @@ def _check_compatible(out: Path, meta: DatasetMeta) -> None:
             )
 
 
-def _pending_parts(parts: Path, stored: set[int]) -> list[Path]:
+def _pending_parts(parts: Path, stored: set[int], workers_running: bool) -> list[Path]:
     """Finished part files not yet merged; stale temp files from a kill are removed."""
     import h5py
 
@@ -187,7 +187,9 @@ def _pending_parts(parts: Path, stored: set[int]) -> list[Path]:
     pending = []
     for path in sorted(parts.iterdir()):
         if path.name.startswith("."):
-            path.unlink(missing_ok=True)
+            # While workers run, a temp file is a demo being written, not a leftover.
+            if not workers_running:
+                path.unlink(missing_ok=True)
         elif path.suffix == ".h5":
             episode = int(path.stem.split("_")[-1])
             if episode in stored:
@@ -211,9 +213,11 @@ def _failed_episodes(parts: Path) -> set[int]:
     return {int(line) for line in log.read_text().split() if line.isdigit()}
 
 
-def _merge(config: CollectConfig, meta: DatasetMeta, parts: Path) -> int:
+def _merge(
+    config: CollectConfig, meta: DatasetMeta, parts: Path, workers_running: bool = False
+) -> int:
     stored = stored_episodes(config.out)
-    pending = _pending_parts(parts, stored)
+    pending = _pending_parts(parts, stored, workers_running)
     if not pending and config.out.exists():
         return len(stored)
     count = merge_parts(config.out, pending, meta, config.demos)
@@ -284,7 +288,7 @@ def _run_attempts(
             on_attempt(report, attempt)
         overdue = unmerged and time.perf_counter() - last_merge > MERGE_INTERVAL
         if unmerged >= config.merge_every or overdue:
-            _merge(config, meta, parts)
+            _merge(config, meta, parts, workers_running=config.workers > 1)
             unmerged, last_merge = 0, time.perf_counter()
 
     episodes = iter(range(first_episode, 2**31))
