@@ -26,7 +26,7 @@ import numpy as np
 
 from automa_dsl.model import ImageType
 from compiler.batch import Demos
-from compiler.synthetic import BACKGROUND, PALETTE, SyntheticConfig
+from compiler.synthetic import BACKGROUND, PALETTE, SyntheticConfig, place_squares
 
 if TYPE_CHECKING:
     from automa_dsl.model import Hierarchy
@@ -88,7 +88,7 @@ def generate(task: str, count: int, seed: int, config: SyntheticConfig | None = 
             order = rng.permutation(len(spec.colours))[: spec.squares]
             colours = [spec.colours[int(i)] for i in order]
         placed: dict[str, tuple[float, float]] = {}
-        for colour, (x, y) in zip(colours, _layout(rng, config, spec.squares), strict=True):
+        for colour, (x, y) in zip(colours, place_squares(rng, config, spec.squares), strict=True):
             images[row, :, y : y + square, x : x + square] = np.array(PALETTE[colour])[
                 :, None, None
             ]
@@ -106,20 +106,6 @@ def generate(task: str, count: int, seed: int, config: SyntheticConfig | None = 
         actions=actions,
         objects=objects,
     )
-
-
-def _layout(rng: np.random.Generator, config: SyntheticConfig, count: int) -> list[tuple[int, int]]:
-    """Top-left corners of `count` squares that neither overlap nor touch."""
-    limit = config.image_size - config.square
-    reach = config.square + config.gap
-    while True:
-        corners: list[tuple[int, int]] = []
-        for _ in range(200):
-            x, y = (int(value) for value in rng.integers(0, limit + 1, size=2))
-            if all(abs(x - a) >= reach or abs(y - b) >= reach for a, b in corners):
-                corners.append((x, y))
-                if len(corners) == count:
-                    return corners
 
 
 def action_success(

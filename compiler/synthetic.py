@@ -73,7 +73,7 @@ def generate(count: int, seed: int, config: SyntheticConfig | None = None) -> De
     actions = np.empty((count, 2), dtype=np.float32)
     for row in range(count):
         colours = rng.choice(len(config.colours), size=config.squares, replace=False)
-        corners = _place(rng, config)
+        corners = place_squares(rng, config, config.squares)
         placed: dict[str, tuple[float, float]] = {}
         for colour_index, (x, y) in zip(colours, corners, strict=True):
             name = config.colours[int(colour_index)]
@@ -92,8 +92,10 @@ def generate(count: int, seed: int, config: SyntheticConfig | None = None) -> De
     )
 
 
-def _place(rng: np.random.Generator, config: SyntheticConfig) -> list[tuple[int, int]]:
-    """Top-left corners of non-overlapping squares, by rejection."""
+def place_squares(
+    rng: np.random.Generator, config: SyntheticConfig, count: int
+) -> list[tuple[int, int]]:
+    """Top-left corners of `count` squares that neither overlap nor touch, by rejection."""
     limit = config.image_size - config.square
     reach = config.square + config.gap
     while True:
@@ -102,7 +104,7 @@ def _place(rng: np.random.Generator, config: SyntheticConfig) -> list[tuple[int,
             x, y = (int(value) for value in rng.integers(0, limit + 1, size=2))
             if all(abs(x - a) >= reach or abs(y - b) >= reach for a, b in corners):
                 corners.append((x, y))
-                if len(corners) == config.squares:
+                if len(corners) == count:
                     return corners
 
 
