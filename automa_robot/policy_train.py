@@ -405,9 +405,9 @@ def build_policy(
         return build_image_bc(plan, config.image_bc), None
     started = start_model(
         hierarchy,
-        config.mask,
+        config.mask,  # type: ignore[arg-type]
         resolve_model_config(config.model),
-        init_from,  # type: ignore
+        init_from,
     )
     return started.model, started.reuse
 

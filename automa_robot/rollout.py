@@ -90,6 +90,7 @@ class Policy:
 
         name = os.fspath(path)
         if is_baseline_file(name):
+            model: Any
             try:
                 model, meta = load_baseline(name)
             except BaselineCheckpointError as error:
@@ -116,7 +117,7 @@ class Policy:
                 found[item.name] = [instruction]
             elif kind == "image":
                 image = np.ascontiguousarray(obs[key].transpose(2, 0, 1))[None]
-                size = (item.type.height, item.type.width)  # type: ignore[union-attr]
+                size = (item.type.height, item.type.width)  # type: ignore[union-attr,unused-ignore]
                 tensor = torch.from_numpy(image)
                 if tuple(tensor.shape[2:]) != size:
                     mode = "area" if size[0] < tensor.shape[2] else "bilinear"
@@ -168,7 +169,7 @@ class Policy:
             for s in self.plan.module(module).sources
             if s in {i.name for i in self.plan.inputs} and self.plan.input(s).type.kind == "image"
         )
-        rows, columns = image.type.grid  # type: ignore[union-attr]
+        rows, columns = image.type.grid  # type: ignore[union-attr,unused-ignore]
         block = weights[0, :, image.start : image.start + image.count].mean(0)
         return block.reshape(rows, columns).numpy()
 
@@ -198,27 +199,27 @@ def draw_attention(
     from PIL import Image, ImageDraw
 
     height, width = frame.shape[:2]
-    base = np.asarray(
-        Image.fromarray(frame).resize((width * scale, height * scale), Image.NEAREST)
+    base: np.ndarray[Any, Any] = np.asarray(
+        Image.fromarray(frame).resize((width * scale, height * scale), Image.Resampling.NEAREST)
     ).astype(np.float32)
     maps = extras.get("attention") or {}
     for index, heat in enumerate(maps.values()):
         if heat is None:
             continue
-        colour = np.asarray(LOCALISER_COLOURS[index % len(LOCALISER_COLOURS)], np.float32)
+        tint = np.asarray(LOCALISER_COLOURS[index % len(LOCALISER_COLOURS)], np.float32)
         # Relative to the map's own range: uniform attention draws nothing.
         spread = float(heat.max() - heat.min())
         relative = (heat - heat.min()) / spread if spread > 1e-6 else np.zeros_like(heat)
-        mask = (
+        alpha = (
             np.asarray(
                 Image.fromarray((relative * 255).astype(np.uint8)).resize(
-                    (width * scale, height * scale), Image.BILINEAR
+                    (width * scale, height * scale), Image.Resampling.BILINEAR
                 ),
                 dtype=np.float32,
             )[..., None]
             / 255.0
         )
-        base = base * (1 - 0.55 * mask) + colour * 0.55 * mask
+        base = base * (1 - 0.55 * alpha) + tint * 0.55 * alpha
     image = Image.fromarray(base.clip(0, 255).astype(np.uint8))
     pen = ImageDraw.Draw(image)
     for index, (module, point) in enumerate((extras.get("points") or {}).items()):
@@ -303,7 +304,8 @@ def trial_seeds(count: int, base: int, exclude: set[int]) -> list[int]:
     """`count` episode seeds from the evaluation stream, none of them a training seed."""
     from automa_robot.collect import episode_seed
 
-    seeds, index = [], 0
+    seeds: list[int] = []
+    index = 0
     while len(seeds) < count:
         seed = episode_seed(EVAL_STREAM + base, index)
         index += 1

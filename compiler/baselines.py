@@ -22,7 +22,7 @@ import hashlib
 import json
 import os
 from dataclasses import asdict, dataclass
-from typing import Any, Final
+from typing import Any, Final, Literal
 
 import torch
 from torch import nn
@@ -43,7 +43,7 @@ class ImageBCConfig:
     base_width: int = 64  # ResNet-18's first stage; 128, 256, 512 follow
     groups: int = 8  # GroupNorm groups
     text_width: int = 128  # width of the instruction tokens before pooling
-    text_encoder: str = "auto"
+    text_encoder: Literal["auto", "minilm", "learned"] = "auto"
     head_width: int = 256
     seed: int = 0
 
@@ -125,6 +125,7 @@ class ImageBC(nn.Module):
             [nn.Linear(language, 2 * block.conv2.out_channels) for block in blocks]
         )
         for layer in self.film:  # start as the identity
+            assert isinstance(layer, nn.Linear)
             nn.init.zeros_(layer.weight)
             nn.init.zeros_(layer.bias)
         vector_width = sum(plan.input(n).type.size for n in self.vector_names)  # type: ignore
@@ -156,7 +157,7 @@ class ImageBC(nn.Module):
         self, inputs: dict[str, Any], need_attention: bool = False, **_: Any
     ) -> ModelOutput:
         """The action for a batch; `need_attention` is accepted and ignored (no attention)."""
-        device = self.head[0].weight.device
+        device = next(self.head.parameters()).device
         images = inputs[self.image_name].to(device)
         images = images.float() / 255.0 if images.dtype == torch.uint8 else images.float()
         batch = images.shape[0]
