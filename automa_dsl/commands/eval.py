@@ -14,7 +14,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add `automa eval`."""
     parser = subparsers.add_parser(
         "eval",
-        help="evaluate a trained policy in robosuite (success rate, Wilson 95% interval)",
+        help="evaluate a trained policy in robosuite (success rate, Wilson 95%% interval)",
         description="Run closed-loop trials of a policy trained with `automa train --data`, "
         "with episode seeds disjoint from its training demos. Prints the success rate with a "
         "95%% Wilson interval and the policy's ms per control step; writes one JSON line per "
