@@ -18,21 +18,23 @@ from automa_dsl.cli import EXIT_OK, CommandError
 from automa_dsl.model import Hierarchy
 
 
+def model_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The model settings given as flags (`--width`, `--heads`, ...), by config field."""
+    given = (
+        ("width", args.width),
+        ("heads", args.heads),
+        ("text_encoder", args.text_encoder),
+        ("seed", args.init_seed),
+    )
+    return {key: value for key, value in given if value is not None}
+
+
 def robot_config(args: argparse.Namespace) -> Any:
     """The run config: built-in defaults, then --config FILE, then the flags given."""
     from automa_robot.policy_train import RunConfig, load_config
 
     config = load_config(args.config) if args.config else RunConfig()
-    model = {
-        key: value
-        for key, value in (
-            ("width", args.width),
-            ("heads", args.heads),
-            ("text_encoder", args.text_encoder),
-            ("seed", args.init_seed),
-        )
-        if value is not None
-    }
+    model = model_overrides(args)
     train = {
         key: value
         for key, value in (

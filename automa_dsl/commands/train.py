@@ -207,6 +207,7 @@ def data_source(args: argparse.Namespace) -> DataSource:
 def _options(args: argparse.Namespace, name: str) -> Any:
     import dataclasses
 
+    from automa_dsl.commands._train_robot import model_overrides
     from compiler.checkpoint import read_checkpoint
     from compiler.config import ModelConfig, TrainConfig
     from compiler.run import RunOptions
@@ -219,16 +220,7 @@ def _options(args: argparse.Namespace, name: str) -> Any:
         parent = parent_analysis.hierarchy
         if args.init_from is None:
             raise CommandError("--parent needs --init-from PARENT.ckpt (the trained parent)")
-    overrides = {
-        key: value
-        for key, value in (
-            ("width", args.width),
-            ("heads", args.heads),
-            ("text_encoder", args.text_encoder),
-            ("seed", args.init_seed),
-        )
-        if value is not None
-    }
+    overrides = model_overrides(args)
     model = None
     if overrides:
         base = (
