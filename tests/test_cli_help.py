@@ -29,4 +29,8 @@ def test_command_help(command: str, capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as stop:
         main([command, "--help"])
     assert stop.value.code == 0
-    assert command in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert command in out
+    # Descriptions are printed as written, help strings are %-formatted: neither may
+    # leave an escaped percent sign behind.
+    assert "%%" not in out

@@ -17,7 +17,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="the main job: collect Lift demos, train AutoMA, evaluate, save a picture",
         description="Collect a small Lift dataset with the scripted expert, train the "
         "hierarchies/lift.hier policy on it, run closed-loop trials in robosuite, print the "
-        "success rate (95%% Wilson interval) and save a frame strip with the localiser's "
+        "success rate (95% Wilson interval) and save a frame strip with the localiser's "
         "attention. Built-in defaults fit 2 CPU cores in under 20 minutes; every stage "
         "resumes. Exit 0 done, 2 it could not run.",
     )

@@ -17,7 +17,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="evaluate a trained policy in robosuite (success rate, Wilson 95%% interval)",
         description="Run closed-loop trials of a policy trained with `automa train --data`, "
         "with episode seeds disjoint from its training demos. Prints the success rate with a "
-        "95%% Wilson interval and the policy's ms per control step; writes one JSON line per "
+        "95% Wilson interval and the policy's ms per control step; writes one JSON line per "
         "trial and, with --video, a GIF per trial with each localiser's attention drawn on "
         "the frame. No LLM or VLM runs. Exit 0 evaluated, 2 it could not run.",
     )
