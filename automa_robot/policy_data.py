@@ -13,7 +13,9 @@ Bindings (what each of the plan's inputs reads, recorded in the checkpoint):
 
 Normalisation: vector observations, vector `field(...)` labels and actions are z-scored
 with the training set's mean and std (std floored at `STD_FLOOR`); the policy undoes it
-at run time with the stats stored in the checkpoint. Images and pixel labels are raw.
+at run time with the stats stored in the checkpoint. Images and pixel labels are raw,
+including a point2d module's `field(...)` label (such as `eef_uv`), which is scaled
+with the image like a `detect(...)` label.
 """
 
 from __future__ import annotations
@@ -123,6 +125,15 @@ def bind_inputs(
                     )
                 inputs[item.name] = same[0]
     return Bindings(inputs, image, resize)
+
+
+def pixel_field_keys(plan: Plan) -> set[str]:
+    """The `field(...)` keys that label point2d modules: pixel locations, never z-scored."""
+    return {
+        head.supervision.key
+        for head in plan.heads
+        if head.type == "point2d" and isinstance(head.supervision, FieldLabel)
+    }
 
 
 def _resize_images(images: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -283,6 +294,10 @@ def _record(
         for step in np.flatnonzero(target.mask):
             objects[step][object_name] = (float(uv[step, 0]), float(uv[step, 1]))
     fields = {key: _field(group, key).astype(np.float32).reshape(steps, -1) for key in field_keys}
+    for key in pixel_field_keys(plan) & set(fields):
+        fields[key] = ((fields[key] + 0.5) * np.asarray(scale, dtype=np.float32) - 0.5).astype(
+            np.float32
+        )
     if EEF_POSE_KEY in fields and fields[EEF_POSE_KEY].shape[1] == 7:
         fields[EEF_POSE_KEY] = canonical_pose(fields[EEF_POSE_KEY])
     return DemoRecord(
@@ -340,8 +355,12 @@ def _concat(records: list[DemoRecord], plan: Plan, stats: dict[str, Stats]) -> D
     actions = ((np.concatenate([r.actions for r in records]) - mean) / std).astype(np.float32)
     objects = [row for r in records for row in r.objects]
     fields = {}
+    pixels = pixel_field_keys(plan)
     for key in records[0].fields:
         value = np.concatenate([r.fields[key] for r in records])
+        if key in pixels:
+            fields[key] = value.astype(np.float32)
+            continue
         mean, std = z_parameters(stats[f"field/{key}"])
         fields[key] = ((value - mean) / std).astype(np.float32)
     return Demos(instructions, observations, actions, objects, fields)
@@ -385,7 +404,7 @@ class RobotSource:
                 stats[f"obs/{item.name}"] = _stats(
                     np.concatenate([r.observations[item.name] for r in records])
                 )
-        for key in records[0].fields:
+        for key in set(records[0].fields) - pixel_field_keys(self.plan):
             stats[f"field/{key}"] = _stats(np.concatenate([r.fields[key] for r in records]))
         return stats
 
