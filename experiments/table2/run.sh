@@ -9,7 +9,7 @@ export MUJOCO_GL=egl
 TASK="${1:-lift}"
 DEMOS="${DEMOS:-100}"
 STEPS="${STEPS:-2000}"
-TRIALS="${TRIALS:-50}"
+TRIALS="${TRIALS:-100}"
 WORKERS="${WORKERS:-2}"
 METHODS="${METHODS:-automa modattn image-bc}"
 LOGS=experiments/table2/logs
@@ -20,9 +20,9 @@ mkdir -p "$LOGS"
   --workers "$WORKERS" --no-progress --json > "$LOGS/collect_$TASK.json"
 for method in $METHODS; do
   run="runs/$TASK-$method"
-  flags=()
-  [ "$method" != automa ] && flags=(--baseline "$method")
-  [ "$method" = image-bc ] && flags+=(--config experiments/table2/image_bc.toml)
+  flags=(--config experiments/table2/compiled.toml)
+  [ "$method" != automa ] && flags+=(--baseline "$method")
+  [ "$method" = image-bc ] && flags=(--baseline image-bc --config experiments/table2/image_bc.toml)
   if [ ! -f "$run/run.json" ]; then
     resume=()
     [ -f "$run/latest.ckpt" ] && resume=(--resume)
