@@ -1,4 +1,9 @@
-"""Print the results table (markdown) from the logs in experiments/table2/logs/."""
+"""Print the results table (markdown) from the logs in experiments/table2/logs/.
+
+A run is named `<task>_<method>` in the logs (eval_, train_, log_, config_ files); its
+demo count comes from `collect_<task>.json`. Ablations add a suffix to the method, and a
+`-100demos` one to both (`eval_lift_automa-100demos.json`, `collect_lift-100demos.json`).
+"""
 
 from __future__ import annotations
 
@@ -12,11 +17,14 @@ PAPER = {  # Table II of the paper, success rate in %
     "AutoMA": {"lift": 100, "stack": 97, "stack_dist": 81, "sort": 100, "sort_dist": 88},
 }
 METHODS = {"automa": "AutoMA", "modattn": "ModAttn", "image-bc": "Image-BC"}
-# Lift ablations (same data and steps); the paper column is that of the method they vary.
+# Ablations (same steps as the main runs): run suffix -> (method whose paper number
+# applies, label). The paper column is that of the method they vary.
 VARIANTS = {
-    "automa-shift4": ("AutoMA", "AutoMA with a ±4 px image shift"),
-    "automa-hand": ("AutoMA", "AutoMA + HandLoc (lift_hand.hier)"),
-    "modattn-shift4": ("ModAttn", "ModAttn with a ±4 px image shift"),
+    "automa-100demos": ("AutoMA", "AutoMA, 100 demos"),
+    "automa-shift4-100demos": ("AutoMA", "AutoMA, 100 demos, ±4 px image shift"),
+    "automa-hand-100demos": ("AutoMA", "AutoMA, 100 demos, + HandLoc (lift_hand.hier)"),
+    "modattn-shift4-100demos": ("ModAttn", "ModAttn, 100 demos, ±4 px image shift"),
+    "image-bc-100demos": ("Image-BC", "Image-BC, 100 demos"),
 }
 TASKS = ("lift", "stack", "stack_dist", "sort", "sort_dist")
 
@@ -28,31 +36,39 @@ def _read(path: Path) -> dict | None:
         return None
 
 
+def _row(task: str, run: str, label: str, paper: int) -> str | None:
+    evaluation = _read(LOGS / f"eval_{task}_{run}.json")
+    train = _read(LOGS / f"train_{task}_{run}.json")
+    if evaluation is None or train is None:
+        return None
+    suffix = "-100demos" if run.endswith("-100demos") else ""
+    collect = _read(LOGS / f"collect_{task}{suffix}.json")
+    low, high = evaluation["wilson_95"]
+    return (
+        f"| {label} | {task} | {evaluation['success_rate']:.0%} ({low:.0%}-{high:.0%}) | "
+        f"{evaluation['trials']} | {paper}% | {collect['demos'] if collect else '?'} | "
+        f"{train['steps']} | {train['seconds'] / 60:.1f} min | 128 px | "
+        f"{evaluation['policy_ms_per_step']:.1f} |"
+    )
+
+
 def main() -> None:
     rows = [
         "| method | task | ours: success (95% Wilson) | trials | paper | demos | steps | "
         "train wall time (2 cores) | image | policy ms/step |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
+    ablations = []
     for task in TASKS:
-        collect = _read(LOGS / f"collect_{task}.json")
-        runs = [(method, name) for method, name in METHODS.items()]
-        runs += [(variant, label) for variant, (_, label) in VARIANTS.items()]
-        for method, name in runs:
-            paper = PAPER[VARIANTS[method][0] if method in VARIANTS else name][task]
-            evaluation = _read(LOGS / f"eval_{task}_{method}.json")
-            train = _read(LOGS / f"train_{task}_{method}.json")
-            if evaluation is None or train is None:
-                continue
-            low, high = evaluation["wilson_95"]
-            rows.append(
-                f"| {name} | {task} | {evaluation['success_rate']:.0%} "
-                f"({low:.0%}-{high:.0%}) | {evaluation['trials']} | {paper}% | "
-                f"{collect['demos'] if collect else '?'} | {train['steps']} | "
-                f"{train['seconds'] / 60:.1f} min | 128 px | "
-                f"{evaluation['policy_ms_per_step']:.1f} |"
-            )
-    print("\n".join(rows))
+        for method, name in METHODS.items():
+            row = _row(task, method, name, PAPER[name][task])
+            if row is not None:
+                rows.append(row)
+        for run, (name, label) in VARIANTS.items():
+            row = _row(task, run, label, PAPER[name][task])
+            if row is not None:
+                ablations.append(row)
+    print("\n".join(rows + ablations))
 
 
 if __name__ == "__main__":
