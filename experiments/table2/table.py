@@ -2,7 +2,8 @@
 
 A run is named `<task>_<method>` in the logs (eval_, train_, log_, config_ files); its
 demo count comes from `collect_<task>.json`. Ablations add a suffix to the method, and a
-`-100demos` one to both (`eval_lift_automa-100demos.json`, `collect_lift-100demos.json`).
+`-100demos` or `-300demos` one to both (`eval_lift_automa-100demos.json`,
+`collect_lift-100demos.json`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ VARIANTS = {
     "automa-hand-100demos": ("AutoMA", "AutoMA, 100 demos, + HandLoc (lift_hand.hier)"),
     "modattn-shift4-100demos": ("ModAttn", "ModAttn, 100 demos, ±4 px image shift"),
     "image-bc-100demos": ("Image-BC", "Image-BC, 100 demos"),
+    "automa-300demos": ("AutoMA", "AutoMA, 300 demos"),
 }
 TASKS = ("lift", "stack", "stack_dist", "sort", "sort_dist")
 
@@ -41,7 +43,7 @@ def _row(task: str, run: str, label: str, paper: int) -> str | None:
     train = _read(LOGS / f"train_{task}_{run}.json")
     if evaluation is None or train is None:
         return None
-    suffix = "-100demos" if run.endswith("-100demos") else ""
+    suffix = next((s for s in ("-100demos", "-300demos") if run.endswith(s)), "")
     collect = _read(LOGS / f"collect_{task}{suffix}.json")
     low, high = evaluation["wilson_95"]
     return (
