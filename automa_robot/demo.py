@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -75,34 +75,25 @@ def run_demo(config: DemoConfig, progress: bool = True, say: Any = print) -> Dem
         f"({config.image}px, {config.workers} workers)"
     )
     started = time.perf_counter()
+    collect_config = CollectConfig(
+        "lift",
+        config.data,
+        config.demos,
+        image_size=config.image,
+        seed=config.seed,
+        workers=config.workers,
+    )
     report = None
     for _ in range(3):  # collect is resumable: a failed merge is picked up by the next call
         try:
             report = collect(
-                CollectConfig(
-                    "lift",
-                    config.data,
-                    config.demos,
-                    image_size=config.image,
-                    seed=config.seed,
-                    workers=config.workers,
-                ),
-                on_attempt=_collect_bar(config.demos) if progress else None,
+                collect_config, on_attempt=_collect_bar(config.demos) if progress else None
             )
             break
         except FileNotFoundError:
             continue
     if report is None:
-        report = collect(
-            CollectConfig(
-                "lift",
-                config.data,
-                config.demos,
-                image_size=config.image,
-                seed=config.seed,
-                workers=1,
-            )
-        )
+        report = collect(replace(collect_config, workers=1))
     seconds["collect"] = time.perf_counter() - started
     say("      " + describe(report))
 

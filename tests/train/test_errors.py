@@ -123,9 +123,9 @@ def test_resume_errors(
 
 def test_bad_config(tmp_path: Path, lift_data: Path, capsys: pytest.CaptureFixture) -> None:
     config = tmp_path / "run.toml"
-    config.write_text("[train]\nstepz = 3\n")
-    assert (
-        automa(
+
+    def train_with(config: Path) -> int:
+        return automa(
             "train",
             str(LIFT),
             "--data",
@@ -136,24 +136,12 @@ def test_bad_config(tmp_path: Path, lift_data: Path, capsys: pytest.CaptureFixtu
             str(tmp_path / "r"),
             "--quiet",
         )
-        == 2
-    )
+
+    config.write_text("[train]\nstepz = 3\n")
+    assert train_with(config) == 2
     assert "unknown key stepz" in _one_line(capsys, "train")
     config.write_text("[train]\nlearning_rate = 7.0\n")
-    assert (
-        automa(
-            "train",
-            str(LIFT),
-            "--data",
-            str(lift_data),
-            "--config",
-            str(config),
-            "--out",
-            str(tmp_path / "r"),
-            "--quiet",
-        )
-        == 2
-    )
+    assert train_with(config) == 2
     assert "learning_rate" in _one_line(capsys, "train")
 
 
