@@ -82,7 +82,7 @@ def test_sort_label_pixel_shows_the_object(datasets, task):
     model = env.sim.model
     # Segmentation draws sites too (the gripper's invisible grip markers); the camera does not.
     env.sim._render_context_offscreen.vopt.sitegroup[:] = 0
-    checked = 0
+    exact = beside = 0
     for t in range(0, len(states), 10):
         env.sim.set_state_from_flattened(states[t])
         env.sim.forward()
@@ -93,12 +93,19 @@ def test_sort_label_pixel_shows_the_object(datasets, task):
             if not visible[t, k]:
                 continue
             u, v = uv[t, k]
-            geom = int(segmentation[int(round(v)), int(round(u)), 1])
+            row, col = int(round(v)), int(round(u))
             if name == "bin":
                 body = model.body_name2id("bin2")
             else:
                 body = env.obj_body_id[env.objects[SORT_OBJECTS.index(name)].name]
-            assert model.geom_bodyid[geom] == body, (t, name)
-            checked += 1
+            if model.geom_bodyid[int(segmentation[row, col, 1])] == body:
+                exact += 1
+                continue
+            # Visibility is a ray to the exact point; the rounded pixel's centre can fall just
+            # past an occluder's edge (a finger passing the object), so allow one pixel there.
+            around = segmentation[max(row - 1, 0) : row + 2, max(col - 1, 0) : col + 2, 1]
+            assert (model.geom_bodyid[around.ravel().astype(int)] == body).any(), (t, name)
+            beside += 1
     task_env.close()
-    assert checked >= 5
+    assert exact >= 5
+    assert beside / (exact + beside) < 0.03, (exact, beside)
