@@ -41,6 +41,7 @@ from compiler.config import ConfigError, CurriculumStage, LossConfig, ModelConfi
 BASELINES = ("modattn", "image-bc")
 STATE_KEY = "automa_state"
 CONFIG_FILE = "config.json"
+IMAGE_BC_SHIFT = 4  # pixels; the usual random-crop augmentation of image policies
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,11 @@ class DataConfig:
     val_fraction: float = 0.1  # of the demos, whole demos
     split_seed: int = 0
     max_demos: int | None = None  # use the first N demos only
-    shift: int = 4  # random-shift augmentation of images, in pixels (0: off)
+    # Random-shift augmentation of images, in pixels (0: off). None picks per model: 4 for
+    # Image-BC, 0 for the compiled model, whose controller reads the localiser's absolute
+    # point beside the unshifted end-effector pose (a shift teaches it that a few pixels of
+    # cube offset do not matter, and the hand closes beside the cube).
+    shift: int | None = None
     labels: str | None = None  # an `automa label` file; default: the simulator's labels
 
     def __post_init__(self) -> None:
@@ -58,7 +63,7 @@ class DataConfig:
             raise ConfigError(f"data.val_fraction must be in [0, 1), got {self.val_fraction}")
         if self.max_demos is not None and self.max_demos < 1:
             raise ConfigError(f"data.max_demos must be at least 1, got {self.max_demos}")
-        if self.shift < 0:
+        if self.shift is not None and self.shift < 0:
             raise ConfigError(f"data.shift must be >= 0 pixels, got {self.shift}")
 
 
@@ -92,6 +97,10 @@ class RunConfig:
 
     def effective(self) -> RunConfig:
         """The config a baseline implies: ModAttn is mask `none` with the action loss only."""
+        if self.data.shift is None:
+            shift = IMAGE_BC_SHIFT if self.baseline == "image-bc" else 0
+            data = dataclasses.replace(self.data, shift=shift)
+            return dataclasses.replace(self, data=data).effective()
         if self.baseline == "modattn":
             loss = dataclasses.replace(
                 self.train.loss, hierarchy_weight=0.0, subtask_weight=0.0, curriculum=()
@@ -230,7 +239,7 @@ class BatchPlan:
         self.demos = demos
         self.batch_size = config.train.batch_size
         self.seed = config.train.seed
-        self.shift = config.data.shift
+        self.shift = config.data.shift or 0
         self.world = world
         self.action_only = action_only
         if len(demos) == 0:

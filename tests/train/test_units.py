@@ -53,6 +53,7 @@ def test_shift_moves_point_labels_with_the_image() -> None:
         **{
             **config.__dict__,
             "train": type(config.train)(**{**config.train.__dict__, "batch_size": 1}),
+            "data": type(config.data)(**{**config.data.__dict__, "shift": 4}),
         }
     )
     batches = BatchPlan(plan, demos, config, World(), action_only=False)
@@ -72,6 +73,19 @@ def test_config_round_trip() -> None:
         config_from_dict({"baseline": "resnet"})
     modattn = config_from_dict({"baseline": "modattn"}).effective()
     assert modattn.mask == "none" and modattn.train.loss.subtask_weight == 0
+
+
+def test_image_shift_defaults_per_model() -> None:
+    """Image-BC gets the usual ±4 px shift, the compiled model none; a set value wins."""
+    from automa_robot.policy_train import config_from_dict
+
+    assert config_from_dict({}).effective().data.shift == 0
+    assert config_from_dict({"baseline": "modattn"}).effective().data.shift == 0
+    assert config_from_dict({"baseline": "image-bc"}).effective().data.shift == 4
+    assert config_from_dict({"data": {"shift": 2}}).effective().data.shift == 2
+    assert (
+        config_from_dict({"baseline": "image-bc", "data": {"shift": 0}}).effective().data.shift == 0
+    )
 
 
 def test_image_bc_shapes() -> None:
