@@ -136,6 +136,11 @@ def pixel_field_keys(plan: Plan) -> set[str]:
     }
 
 
+def in_frame(uv: np.ndarray, size: int) -> np.ndarray:
+    """Whether each (u, v) falls on a pixel of a `size`-square image (pixel centres at integers)."""
+    return np.all((uv > -0.5) & (uv < size - 0.5), axis=-1)
+
+
 def _resize_images(images: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """(T, 3, h, w) uint8 -> (T, 3, H, W) uint8 with area/bilinear interpolation."""
     import torch
@@ -153,8 +158,13 @@ def read_demos(
     plan: Plan,
     labels: Path | None = None,
     max_demos: int | None = None,
+    occluded_points: bool = False,
 ) -> tuple[list[DemoRecord], Bindings, dict[str, Any]]:
-    """Every demo of the dataset as arrays for `plan`, with the dataset's settings."""
+    """Every demo of the dataset as arrays for `plan`, with the dataset's settings.
+
+    With `occluded_points`, a simulator detect label also counts where its object is in frame
+    but hidden (by default only where it is seen).
+    """
     from automa_robot.dataset import DatasetError, demo_names, open_dataset, read_meta
     from automa_robot.labels import LabelError, module_targets
 
@@ -189,6 +199,11 @@ def read_demos(
                     f"{path} {name}: {error}; run `automa check {hierarchy.name}.hier --data "
                     f"{path}` for the details"
                 ) from None
+            if occluded_points:
+                for module_name in detect_modules:
+                    if module_name in targets:
+                        target = targets[module_name]
+                        target.mask[:] = in_frame(target.target, meta.image_size)
             if label_handle is not None:
                 targets.update(_stored_targets(label_handle, name, path))
             records.append(
@@ -379,12 +394,13 @@ class RobotSource:
         val_fraction: float = 0.1,
         split_seed: int = 0,
         max_demos: int | None = None,
+        occluded_points: bool = False,
     ) -> None:
         self.path = Path(path)
         self.plan = plan
         self.labels = Path(labels) if labels is not None else None
         records, self.bindings, self.settings = read_demos(
-            self.path, hierarchy, plan, self.labels, max_demos
+            self.path, hierarchy, plan, self.labels, max_demos, occluded_points
         )
         train_rows, val_rows = split_demos(len(records), val_fraction, split_seed)
         self.train_records = [records[i] for i in train_rows]

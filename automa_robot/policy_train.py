@@ -57,12 +57,19 @@ class DataConfig:
     # cube offset do not matter, and the hand closes beside the cube).
     shift: int | None = None
     labels: str | None = None  # an `automa label` file; default: the simulator's labels
+    # Also supervise localisers where their object is in frame but hidden (the hand over the
+    # cube); by default a simulator detect label counts only where the object is seen.
+    occluded_points: bool = False
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.val_fraction < 1.0:
             raise ConfigError(f"data.val_fraction must be in [0, 1), got {self.val_fraction}")
         if self.max_demos is not None and self.max_demos < 1:
             raise ConfigError(f"data.max_demos must be at least 1, got {self.max_demos}")
+        if not isinstance(self.occluded_points, bool):
+            raise ConfigError(
+                f"data.occluded_points must be true or false, got {self.occluded_points!r}"
+            )
         if self.shift is not None and self.shift < 0:
             raise ConfigError(f"data.shift must be >= 0 pixels, got {self.shift}")
 
@@ -520,6 +527,7 @@ def train_policy(
         val_fraction=run_config.data.val_fraction,
         split_seed=run_config.data.split_seed,
         max_demos=run_config.data.max_demos,
+        occluded_points=run_config.data.occluded_points,
     )
     info = source.info()
     train_demos, val_demos = source.training(), source.held_out()
