@@ -27,6 +27,8 @@ VARIANTS = {
     "modattn-shift4-100demos": ("ModAttn", "ModAttn, 100 demos, ±4 px image shift"),
     "image-bc-100demos": ("Image-BC", "Image-BC, 100 demos"),
     "automa-300demos": ("AutoMA", "AutoMA, 300 demos"),
+    "automa-6k-300demos": ("AutoMA", "AutoMA, 300 demos, 6,000 steps"),
+    "automa-occluded-300demos": ("AutoMA", "AutoMA, 300 demos, occluded_points (occluded.toml)"),
 }
 TASKS = ("lift", "stack", "stack_dist", "sort", "sort_dist")
 
