@@ -136,11 +136,6 @@ def pixel_field_keys(plan: Plan) -> set[str]:
     }
 
 
-def in_frame(uv: np.ndarray, size: int) -> np.ndarray:
-    """Whether each (u, v) falls on a pixel of a `size`-square image (pixel centres at integers)."""
-    return np.all((uv > -0.5) & (uv < size - 0.5), axis=-1)
-
-
 def _resize_images(images: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """(T, 3, h, w) uint8 -> (T, 3, H, W) uint8 with area/bilinear interpolation."""
     import torch
@@ -167,6 +162,7 @@ def read_demos(
     """
     from automa_robot.dataset import DatasetError, demo_names, open_dataset, read_meta
     from automa_robot.labels import LabelError, module_targets
+    from automa_robot.projection import in_frame
 
     try:
         handle = open_dataset(Path(path))
@@ -203,7 +199,7 @@ def read_demos(
                 for module_name in detect_modules:
                     if module_name in targets:
                         target = targets[module_name]
-                        target.mask[:] = in_frame(target.target, meta.image_size)
+                        target.mask[:] = in_frame(target.target, meta.image_size, meta.image_size)
             if label_handle is not None:
                 targets.update(_stored_targets(label_handle, name, path))
             records.append(

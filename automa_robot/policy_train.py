@@ -246,7 +246,9 @@ class BatchPlan:
         self.demos = demos
         self.batch_size = config.train.batch_size
         self.seed = config.train.seed
-        self.shift = config.data.shift or 0
+        shift = config.effective().data.shift
+        assert shift is not None  # effective() picks one per model
+        self.shift = shift
         self.world = world
         self.action_only = action_only
         if len(demos) == 0:

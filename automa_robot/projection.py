@@ -15,6 +15,12 @@ import numpy as np
 OCCLUSION_SLACK = 0.005
 
 
+def in_frame(uv: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Whether each (u, v) falls on a pixel of a ``width`` x ``height`` image."""
+    u, v = uv[..., 0], uv[..., 1]
+    return (u > -0.5) & (u < width - 0.5) & (v > -0.5) & (v < height - 0.5)
+
+
 class CameraProjector:
     """Projects world points into one camera's image and tests them for visibility."""
 
@@ -43,8 +49,7 @@ class CameraProjector:
 
     def in_frame(self, uv: np.ndarray) -> np.ndarray:
         """Whether each (u, v) falls on a pixel of the image."""
-        u, v = uv[..., 0], uv[..., 1]
-        return (u > -0.5) & (u < self.width - 0.5) & (v > -0.5) & (v < self.height - 0.5)
+        return in_frame(uv, self.width, self.height)
 
     def visible(self, points: np.ndarray, bodies: list[int | None]) -> np.ndarray:
         """Per point: in frame and not hidden behind a geom of some other body.

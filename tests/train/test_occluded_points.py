@@ -11,7 +11,8 @@ import pytest
 
 from automa_dsl.loader import load
 from automa_robot.dataset import demo_names
-from automa_robot.policy_data import in_frame, read_demos
+from automa_robot.policy_data import read_demos
+from automa_robot.projection import in_frame
 from compiler.lower import lower
 from tests.train.conftest import ROOT
 
@@ -38,13 +39,13 @@ def test_occluded_frames_are_labelled_only_when_asked(stack_data: Path) -> None:
         objects = json.loads(group.attrs["object_names"])
         visible = group["labels/object_visible"][:]
         uv = group["labels/object_uv"][:]
-    hidden = in_frame(uv, size) & ~visible
+    hidden = in_frame(uv, size, size) & ~visible
     assert hidden.any(), "the cube in the hand hides the other one in some frames"
     for k, colour in enumerate(objects):
         labelled_seen = np.array([colour in o for o in seen[0].objects])
         labelled_every = np.array([colour in o for o in every[0].objects])
         assert np.array_equal(labelled_seen, visible[:, k])
-        assert np.array_equal(labelled_every, in_frame(uv[:, k], size))
+        assert np.array_equal(labelled_every, in_frame(uv[:, k], size, size))
         # The added labels are the simulator's projection, scaled to the 128-px input.
         for step in np.flatnonzero(labelled_every & ~labelled_seen):
             expected = (uv[step, k] + 0.5) * (128 / size) - 0.5
