@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from automa_dsl.model import DetectLabel, FieldLabel, Hierarchy, SlotLabel
+from automa_robot.chunks import action_chunks
 from compiler.batch import Demos
 from compiler.checkpoint import DatasetInfo, Stats
 from compiler.plan import Plan
@@ -363,7 +364,10 @@ def _concat(records: list[DemoRecord], plan: Plan, stats: dict[str, Stats]) -> D
             value = ((value - mean) / std).astype(np.float32)
         observations[item.name] = value
     mean, std = z_parameters(stats["action"])
-    actions = ((np.concatenate([r.actions for r in records]) - mean) / std).astype(np.float32)
+    output_head = plan.head(plan.output)
+    horizon = output_head.horizon if output_head is not None else 1
+    actions = np.concatenate([action_chunks(r.actions, horizon) for r in records])
+    actions = ((actions - mean) / std).astype(np.float32)
     objects = [row for r in records for row in r.objects]
     fields = {}
     pixels = pixel_field_keys(plan)

@@ -6,7 +6,8 @@
 bindings, the same canonical end-effector pose, the same normalisation stats (read from
 the checkpoint). No language or vision foundation model runs here: the instruction goes
 through the policy's own text encoder (frozen MiniLM or the learned fallback) and
-nothing else.
+nothing else. A policy whose output is `action(N, horizon=H)` predicts H steps at
+every step and acts on their temporal ensemble (`automa_robot.chunks`).
 
 `evaluate_policy` runs trials with seeds from a stream disjoint from the training
 demos' seeds (checked against the seeds recorded in the checkpoint), writes one JSON
@@ -27,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from automa_robot.chunks import ChunkEnsemble
 from automa_robot.policy_data import EEF_POSE_KEY, canonical_pose, z_parameters
 
 # Evaluation seeds come from this stream; training demos use `collect`'s streams.
@@ -80,7 +82,14 @@ class Policy:
                 if s in {i.name for i in self.plan.inputs}
             )
         ]
+        output_head = self.plan.head(self.plan.output)
+        self.horizon = output_head.horizon if output_head is not None else 1
+        self.ensemble = ChunkEnsemble(self.horizon)
         self._torch = torch
+
+    def reset(self) -> None:
+        """Start a new episode: drop the action chunks of the last one."""
+        self.ensemble.reset()
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Policy:
@@ -147,8 +156,10 @@ class Policy:
         inputs = self.inputs(obs, instruction, task_env)
         with torch.no_grad():
             output = self.model(inputs, need_attention=attention and self.kind != "image-bc")
-        action = output.predictions[self.plan.output][0].numpy()[: len(self.action_mean)]
-        action = np.clip(action * self.action_std + self.action_mean, -1.0, 1.0)
+        width = len(self.action_mean)
+        chunk = output.predictions[self.plan.output][0].numpy()[: width * self.horizon]
+        chunk = chunk.reshape(self.horizon, width) * self.action_std + self.action_mean
+        action = np.clip(self.ensemble.step(chunk), -1.0, 1.0).astype(np.float32)
         extras: dict[str, Any] = {}
         if attention and self.kind != "image-bc":
             extras["attention"] = {m: self.attention_map(output, m) for m in self.localisers}
@@ -339,6 +350,7 @@ def run_trial(
         # The first call loads and caches the text encoder; keep it out of the timings.
         policy.act(task_env.last_obs, episode.instruction, task_env, attention=True)
         _worker["warm"] = True
+    policy.reset()
     limit = max_steps or task_env.spec.max_steps
     image_key = f"{task_env.camera}_image"
     frames: list[np.ndarray] = []
