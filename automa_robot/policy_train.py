@@ -4,6 +4,7 @@ checkpoints, JSON-lines log, exact resume, and data-parallel training under torc
 Run folder:
   config.json        the resolved, validated run config (and what it was run on)
   log.jsonl          one line per step (loss terms, lr), and `{"step", "eval": {...}}` lines
+  tensorboard/       the same scalars as TensorBoard events, when tensorboard is installed
   latest.ckpt        the latest weights (compiler.checkpoint format; Image-BC: its own key)
   best.ckpt          the weights with the lowest validation action error so far
   state/step_N.safetensors   optimiser state, RNG state and the best-so-far record at step N
@@ -34,6 +35,7 @@ import torch
 
 from automa_dsl.files import atomic_write_text
 from automa_dsl.model import Hierarchy
+from automa_robot.run_log import RunLog
 from compiler.baselines import ImageBCConfig
 from compiler.batch import Batch, Demos, make_batch
 from compiler.config import ConfigError, CurriculumStage, LossConfig, ModelConfig, TrainConfig
@@ -574,7 +576,7 @@ def train_policy(
         atomic_write_text(config_path, json.dumps(record, indent=2) + "\n")
         atomic_write_text(out / "hierarchy.hier", hierarchy_text(model))
 
-    log = _open_log(out, start) if world.main else None
+    log = RunLog(out, start) if world.main else None
     bar = None
     if progress and world.main:
         from tqdm import tqdm
@@ -612,8 +614,7 @@ def train_policy(
 
         metrics = validation_metrics(model, val_demos)
         if log is not None:
-            log.write(json.dumps({"step": at, "eval": metrics}) + "\n")
-            log.flush()
+            log.evaluation(at, metrics)
         if best["value"] is None or metrics["action_l1"] < best["value"]:
             best.update(value=metrics["action_l1"], step=at)
             save_weights(out / "best.ckpt", model, run_config, info, at, metrics, reuse)
@@ -629,7 +630,7 @@ def train_policy(
             scalars = trainer.step(batches(step - 1))
             if log is not None:
                 lr = trainer.optimizer.param_groups[0]["lr"]
-                log.write(json.dumps({"step": step, **scalars, "lr": lr}) + "\n")
+                log.step(step, {**scalars, "lr": lr})
             if bar is not None:
                 bar.set_postfix(_terms(scalars), refresh=False)
                 bar.update(1)
@@ -684,21 +685,6 @@ def train_policy(
 def hierarchy_text(model: Any) -> str:
     """The canonical text of the hierarchy the model was compiled from."""
     return model.plan.canonical_text
-
-
-def _open_log(out: Path, start: int) -> Any:
-    """log.jsonl, cut back to `start` when resuming (so it reads as one uninterrupted run)."""
-    path = out / "log.jsonl"
-    kept: list[str] = []
-    if start and path.exists():
-        for line in path.read_text(encoding="utf-8").splitlines():
-            try:
-                if int(json.loads(line)["step"]) <= start:
-                    kept.append(line)
-            except (ValueError, KeyError, TypeError):
-                break  # a line cut short by the kill
-    atomic_write_text(path, "".join(line + "\n" for line in kept))
-    return path.open("a", encoding="utf-8")
 
 
 class _StopFlag:

@@ -67,6 +67,18 @@ def test_train_writes_a_readable_run(trained: Path) -> None:
     assert list((trained / "state").iterdir()) == [trained / "state" / "step_00000004.safetensors"]
 
 
+def test_train_writes_tensorboard_events(trained: Path) -> None:
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(trained / "tensorboard"))
+    events.Reload()
+    scalars = events.Tags()["scalars"]
+    assert {"train/action", "train/hierarchy", "train/lr", "val/action_l1"} <= set(scalars)
+    assert [event.step for event in events.Scalars("train/action")] == [1, 2, 3, 4]
+    assert [event.step for event in events.Scalars("val/action_l1")] == [2, 4]
+
+
 def test_eval_writes_trials_and_a_video(trained: Path, capsys: pytest.CaptureFixture) -> None:
     from PIL import Image
 

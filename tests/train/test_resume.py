@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import signal
@@ -128,3 +129,11 @@ def test_resume_matches_an_uninterrupted_run(
     for name in expected:
         assert torch.equal(expected[name], found[name]), name
     assert _step_lines(out) == _step_lines(reference)
+    if importlib.util.find_spec("tensorboard") is not None:
+        # TensorBoard drops the events past the resume step too: every step appears once.
+        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+        events = EventAccumulator(str(out / "tensorboard"))
+        events.Reload()
+        steps = [event.step for event in events.Scalars("train/action")]
+        assert steps == list(range(1, STEPS + 1))
