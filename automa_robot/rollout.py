@@ -305,6 +305,7 @@ class EvalReport:
     seed_stream: int
     trial_log: str | None
     videos: list[str] = field(default_factory=list)
+    action_horizon: int = 1  # steps per predicted chunk; above 1 the chunks are ensembled
 
     def as_json(self) -> dict[str, Any]:
         """JSON-ready."""
@@ -501,5 +502,6 @@ def evaluate_policy(
         seed_stream=EVAL_STREAM + seed,
         trial_log=trial_log,
         videos=[t.video for t in results if t.video],
+        action_horizon=policy.horizon,
     )
     return report, results, first_frames

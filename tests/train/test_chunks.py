@@ -83,3 +83,4 @@ def test_a_chunked_policy_trains_and_acts(
     assert status == 0, captured.err
     report = json.loads(captured.out)
     assert report["trials"] == 1 and report["policy_ms_per_step"] > 0
+    assert report["action_horizon"] == 3
