@@ -35,10 +35,10 @@ import torch
 
 from automa_dsl.files import atomic_write_text
 from automa_dsl.model import Hierarchy
-from automa_robot.run_log import RunLog
 from compiler.baselines import ImageBCConfig
 from compiler.batch import Batch, Demos, make_batch
 from compiler.config import ConfigError, CurriculumStage, LossConfig, ModelConfig, TrainConfig
+from compiler.run_log import RunLog
 
 BASELINES = ("modattn", "image-bc")
 STATE_KEY = "automa_state"

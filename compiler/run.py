@@ -17,7 +17,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 from automa_dsl.files import atomic_write_text
 from automa_dsl.model import Hierarchy
@@ -34,6 +34,7 @@ from compiler.lower import lower
 from compiler.model import PlanModel, build_model
 from compiler.plan import MaskMode
 from compiler.reuse import ReusePlan, apply_reuse, plan_reuse
+from compiler.run_log import RunLog
 from compiler.sources import DataSource
 from compiler.text import minilm_available
 from compiler.training import History, Trainer, fixed_set_batches
@@ -133,10 +134,10 @@ def train_run(
     batches = fixed_set_batches(model, training, config.batch_size, config.seed)
     make_batch(model.plan, training, [0])  # data that does not fit fails before anything is written
     out = options.out
-    log: IO[str] | None = None
+    log: RunLog | None = None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        log = (out / "log.jsonl").open("w", encoding="utf-8")
+        log = RunLog(out, 0)
     history = History()
     evaluations: list[dict[str, float]] = []
     metrics: dict[str, float] = {}
@@ -165,7 +166,7 @@ def train_run(
             scalars = trainer.step(batches(step - 1))
             history.steps.append(scalars)
             if log is not None:
-                log.write(json.dumps({"step": step, **scalars}) + "\n")
+                log.step(step, scalars)
             if bar is not None:
                 bar.set_postfix(_postfix(scalars), refresh=False)
                 bar.update(1)
@@ -173,8 +174,7 @@ def train_run(
                 metrics = source.metrics(model, held_out)
                 evaluations.append({"step": float(step), **metrics})
                 if log is not None:
-                    log.write(json.dumps({"step": step, "eval": metrics}) + "\n")
-                    log.flush()
+                    log.evaluation(step, metrics)
                 if stop is not None and stop(step, metrics):
                     stopped_early = step < config.steps
                     break
@@ -184,7 +184,7 @@ def train_run(
             metrics = source.metrics(model, held_out)
             evaluations.append({"step": float(step), **metrics})
             if log is not None:
-                log.write(json.dumps({"step": step, "eval": metrics}) + "\n")
+                log.evaluation(step, metrics)
         checkpoint = save(step)
     finally:
         if bar is not None:

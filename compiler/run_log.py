@@ -1,5 +1,7 @@
 """A training run's log: JSON lines always, TensorBoard event files when it is installed.
 
+Every `automa train` run writes one, whatever its data source.
+
 `log.jsonl` is the record (one line per step, plus `{"step", "eval"}` lines); a resumed
 run cuts it back to the step it resumes from, so it reads as one uninterrupted run.
 TensorBoard (`pip install tensorboard`) gets the same scalars under `tensorboard/`,
