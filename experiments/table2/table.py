@@ -32,6 +32,7 @@ VARIANTS = {
     "automa-chunk10": ("AutoMA", "AutoMA, action chunks of 10 (TASK_chunk10.hier)"),
     "automa-chunk10-300demos": ("AutoMA", "AutoMA, 300 demos, action chunks of 10"),
     "automa-chunk20-300demos": ("AutoMA", "AutoMA, 300 demos, action chunks of 20"),
+    "modattn-chunk10": ("ModAttn", "ModAttn, action chunks of 10"),
 }
 TASKS = ("lift", "stack", "stack_dist", "sort", "sort_dist")
 
