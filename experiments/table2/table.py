@@ -29,7 +29,7 @@ VARIANTS = {
     "automa-300demos": ("AutoMA", "AutoMA, 300 demos"),
     "automa-6k-300demos": ("AutoMA", "AutoMA, 300 demos, 6,000 steps"),
     "automa-occluded-300demos": ("AutoMA", "AutoMA, 300 demos, occluded_points (occluded.toml)"),
-    "automa-chunk10": ("AutoMA", "AutoMA, action chunks of 10 (TASK_chunk10.hier)"),
+    "automa-chunk10": ("AutoMA", "AutoMA, action chunks of 10"),
     "automa-chunk10-300demos": ("AutoMA", "AutoMA, 300 demos, action chunks of 10"),
     "automa-chunk20-300demos": ("AutoMA", "AutoMA, 300 demos, action chunks of 20"),
     "modattn-chunk10": ("ModAttn", "ModAttn, action chunks of 10"),
