@@ -15,7 +15,8 @@ Normalisation: vector observations, vector `field(...)` labels and actions are z
 with the training set's mean and std (std floored at `STD_FLOOR`); the policy undoes it
 at run time with the stats stored in the checkpoint. Images and pixel labels are raw,
 including a point2d module's `field(...)` label (such as `eef_uv`), which is scaled
-with the image like a `detect(...)` label.
+with the image like a `detect(...)` label. An output typed `action(N, horizon=H)` gets
+chunks of the next H actions as its targets (`automa_robot.chunks`).
 """
 
 from __future__ import annotations
