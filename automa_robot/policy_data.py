@@ -365,9 +365,7 @@ def _concat(records: list[DemoRecord], plan: Plan, stats: dict[str, Stats]) -> D
             value = ((value - mean) / std).astype(np.float32)
         observations[item.name] = value
     mean, std = z_parameters(stats["action"])
-    output_head = plan.head(plan.output)
-    horizon = output_head.horizon if output_head is not None else 1
-    actions = np.concatenate([action_chunks(r.actions, horizon) for r in records])
+    actions = np.concatenate([action_chunks(r.actions, plan.output_horizon) for r in records])
     actions = ((actions - mean) / std).astype(np.float32)
     objects = [row for r in records for row in r.objects]
     fields = {}

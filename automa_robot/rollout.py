@@ -82,8 +82,7 @@ class Policy:
                 if s in {i.name for i in self.plan.inputs}
             )
         ]
-        output_head = self.plan.head(self.plan.output)
-        self.horizon = output_head.horizon if output_head is not None else 1
+        self.horizon = self.plan.output_horizon
         self.ensemble = ChunkEnsemble(self.horizon)
         self._torch = torch
 

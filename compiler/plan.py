@@ -191,6 +191,12 @@ class Plan(_Frozen):
         return sum(block.count for block in self.tokens)
 
     @property
+    def output_horizon(self) -> int:
+        """Steps per prediction of the output module: H for `action(N, horizon=H)`, else 1."""
+        head = self.head(self.output)
+        return head.horizon if head is not None else 1
+
+    @property
     def input_token_count(self) -> int:
         """Tokens that are keys and values only."""
         return sum(item.count for item in self.inputs)

@@ -31,7 +31,7 @@ def tensorboard_writer(out: Path, start: int) -> Any | None:
 class RunLog:
     """Where a run's scalars go: `log.jsonl`, and TensorBoard if it is installed."""
 
-    def __init__(self, out: Path, start: int, tensorboard: bool = True) -> None:
+    def __init__(self, out: Path, start: int) -> None:
         path = out / "log.jsonl"
         kept: list[str] = []
         if start and path.exists():
@@ -43,7 +43,7 @@ class RunLog:
                     break  # a line cut short by the kill
         atomic_write_text(path, "".join(line + "\n" for line in kept))
         self._lines = path.open("a", encoding="utf-8")
-        self.tensorboard = tensorboard_writer(out, start) if tensorboard else None
+        self.tensorboard = tensorboard_writer(out, start)
 
     def step(self, step: int, scalars: dict[str, float]) -> None:
         """One training step's loss terms and learning rate."""
