@@ -18,6 +18,7 @@ milliseconds per control step.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -49,6 +50,10 @@ def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float
 
 class PolicyError(ValueError):
     """A checkpoint that cannot drive a rollout: one line with a fix."""
+
+
+class TrialLogError(ValueError):
+    """A per-trial log that an evaluation cannot resume from: one line with a fix."""
 
 
 class Policy:
@@ -283,6 +288,7 @@ class Trial:
     seconds: float
     policy_ms: float  # mean per control step
     video: str | None = None
+    policy_id: str | None = None  # the checkpoint file's sha256 prefix: which policy ran it
 
 
 @dataclass
@@ -305,6 +311,7 @@ class EvalReport:
     trial_log: str | None
     videos: list[str] = field(default_factory=list)
     action_horizon: int = 1  # steps per predicted chunk; above 1 the chunks are ensembled
+    resumed: int = 0  # trials taken from an earlier run's log (`--resume`), not rerun
 
     def as_json(self) -> dict[str, Any]:
         """JSON-ready."""
@@ -328,6 +335,65 @@ def trial_seeds(count: int, base: int, exclude: set[int]) -> list[int]:
 _worker: dict[str, Any] = {}
 
 
+def policy_id(checkpoint: str | os.PathLike[str]) -> str:
+    """A short fingerprint of a checkpoint file, to tell which policy a logged trial ran."""
+    digest = hashlib.sha256()
+    with open(checkpoint, "rb") as stream:
+        for block in iter(lambda: stream.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()[:16]
+
+
+def resume_trials(path: str | os.PathLike[str], seeds: list[int], policy: str) -> list[Trial]:
+    """The trials of an earlier run's log that this evaluation would run the same way.
+
+    Trial i must have been run with this evaluation's i-th seed and, where the log says
+    which policy ran it, with this checkpoint. A last line cut off by a killed run is
+    dropped (that trial runs again); anything else that does not fit is an error.
+    """
+    log = Path(path)
+    if not log.exists():
+        return []
+    lines = log.read_text(encoding="utf-8").splitlines()
+    kept: dict[int, Trial] = {}
+    names = set(Trial.__dataclass_fields__)
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+            trial = Trial(**{k: v for k, v in record.items() if k in names})
+            if not (
+                isinstance(trial.trial, int)
+                and isinstance(trial.seed, int)
+                and isinstance(trial.success, bool)
+            ):
+                raise TypeError("wrong field types")
+        except (ValueError, TypeError, AttributeError):
+            if number == len(lines):
+                break  # the line a killed run was writing
+            raise TrialLogError(
+                f"{log}:{number}: not a trial record; resume from an `automa eval --log` "
+                "file, or drop --resume to start over"
+            ) from None
+        where = f"{log}:{number}: trial {trial.trial}"
+        if trial.trial in kept:
+            raise TrialLogError(f"{where} appears twice; drop --resume to start over")
+        if trial.policy_id is not None and trial.policy_id != policy:
+            raise TrialLogError(
+                f"{where} was run by another checkpoint ({trial.policy_id}, this one is "
+                f"{policy}); give this evaluation its own --log, or drop --resume"
+            )
+        if not 0 <= trial.trial < len(seeds) or trial.seed != seeds[trial.trial]:
+            expected = seeds[trial.trial] if 0 <= trial.trial < len(seeds) else "none"
+            raise TrialLogError(
+                f"{where} ran seed {trial.seed}, this evaluation's is {expected} "
+                "(another --seed, checkpoint or --trials?); use the same flags, or drop --resume"
+            )
+        kept[trial.trial] = trial
+    return [kept[index] for index in sorted(kept)]
+
+
 def _init(checkpoint: str, task: str, robot: str, image: int, camera: str, threads: int) -> None:
     import torch
 
@@ -335,6 +401,7 @@ def _init(checkpoint: str, task: str, robot: str, image: int, camera: str, threa
 
     torch.set_num_threads(threads)
     _worker["policy"] = Policy.load(checkpoint)
+    _worker["policy_id"] = policy_id(checkpoint)
     _worker["warm"] = False
     _worker["env"] = TaskEnv(task, robot, image, camera)
 
@@ -397,6 +464,7 @@ def run_trial(
         time.perf_counter() - begin,
         float(np.mean(timings)),
         video,
+        _worker.get("policy_id"),
     )
     return trial, frames
 
@@ -422,8 +490,14 @@ def evaluate_policy(
     max_steps: int | None = None,
     on_trial: Any = None,
     keep_frames: bool = False,
+    resume: bool = False,
 ) -> tuple[EvalReport, list[Trial], list[np.ndarray]]:
-    """Run `trials` episodes of `task` with the policy in `checkpoint`."""
+    """Run `trials` episodes of `task` with the policy in `checkpoint`.
+
+    With `resume`, the trials already in `trial_log` (same seeds, same checkpoint) are kept
+    and only the missing ones run, so a killed evaluation, or one extended to more trials,
+    repeats nothing.
+    """
     from automa_robot.tasks import task_spec
 
     policy = Policy.load(checkpoint)  # fail early, in this process, on a bad checkpoint
@@ -437,13 +511,24 @@ def evaluate_policy(
     with_video = (
         set(range(trials if videos is None else min(videos, trials))) if video_dir else set()
     )
-    jobs = [(i, s, video_dir if i in with_video else None, max_steps) for i, s in enumerate(seeds)]
-    results: list[Trial] = []
+    earlier: list[Trial] = []
+    if resume and trial_log:
+        earlier = resume_trials(trial_log, seeds, policy_id(checkpoint))
+    done = {trial.trial for trial in earlier}
+    jobs = [
+        (i, s, video_dir if i in with_video else None, max_steps)
+        for i, s in enumerate(seeds)
+        if i not in done
+    ]
+    results: list[Trial] = list(earlier)
     first_frames: list[np.ndarray] = []
     log = None
     if trial_log:
-        Path(trial_log).parent.mkdir(parents=True, exist_ok=True)
-        log = open(trial_log, "w", encoding="utf-8")  # noqa: SIM115
+        from automa_dsl.files import atomic_write_text
+
+        # The kept trials are rewritten first (dropping a cut-off line), then appended to.
+        atomic_write_text(trial_log, "".join(json.dumps(asdict(t)) + "\n" for t in earlier))
+        log = open(trial_log, "a", encoding="utf-8")  # noqa: SIM115
     begin = time.perf_counter()
 
     def record(trial: Trial) -> None:
@@ -502,5 +587,6 @@ def evaluate_policy(
         trial_log=trial_log,
         videos=[t.video for t in results if t.video],
         action_horizon=policy.horizon,
+        resumed=len(earlier),
     )
     return report, results, first_frames

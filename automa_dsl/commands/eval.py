@@ -36,6 +36,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="per-trial JSON lines (default: beside CKPT, eval_<task>.jsonl)",
     )
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the trials already in the log (same checkpoint and seeds) and run only "
+        "the missing ones: finish a killed evaluation, or extend one to more --trials",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
     parser.set_defaults(handler=run)
@@ -43,7 +49,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate and report."""
-    from automa_robot.rollout import Policy, PolicyError, evaluate_policy
+    from automa_robot.rollout import Policy, PolicyError, TrialLogError, evaluate_policy
     from automa_robot.tasks import TASKS
 
     for flag, value in (
@@ -75,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
 
     def progress(trial, done) -> None:  # noqa: ANN001
         if bar is not None:
+            bar.n = len(done) - 1  # a resumed run starts past the trials it kept
             bar.set_postfix(
                 success=f"{sum(t.success for t in done)}/{len(done)}",
                 ms=f"{trial.policy_ms:.1f}",
@@ -96,8 +103,9 @@ def run(args: argparse.Namespace) -> int:
             threads=args.threads,
             max_steps=args.max_steps,
             on_trial=progress,
+            resume=args.resume,
         )
-    except PolicyError as error:
+    except (PolicyError, TrialLogError) as error:
         raise CommandError(str(error)) from None
     finally:
         if bar is not None:
@@ -116,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
             f"({report.success_rate:.0%}, 95% Wilson interval {low:.0%}-{high:.0%}); "
             f"policy {report.policy_ms_per_step:.1f} ms per control step "
             f"(p95 {report.policy_ms_p95:.1f}); {report.kind} policy, no LLM/VLM at run time"
+            + (f"; {report.resumed} trials kept from the log" if report.resumed else "")
         )
         print(
             f"wrote {log} and {summary_path}" + (f"; videos in {args.video}" if args.video else "")

@@ -1,0 +1,126 @@
+"""`automa eval --resume`: a killed or extended evaluation keeps its trials and reruns none."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tests.train.conftest import LIFT, TINY, automa
+
+
+@pytest.fixture(scope="module")
+def checkpoint(lift_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("eval-resume") / "run"
+    status = automa(
+        "train",
+        str(LIFT),
+        "--data",
+        str(lift_data),
+        "--steps",
+        "1",
+        "--batch-size",
+        "2",
+        "--out",
+        str(out),
+        "--quiet",
+        *TINY,
+    )
+    assert status == 0
+    return out / "latest.ckpt"
+
+
+def _eval(checkpoint: Path, log: Path, trials: int, *extra: str) -> int:
+    return automa(
+        "eval",
+        str(checkpoint),
+        "--trials",
+        str(trials),
+        "--max-steps",
+        "2",
+        "--log",
+        str(log),
+        "--quiet",
+        "--json",
+        *extra,
+    )
+
+
+def _lines(log: Path) -> list[str]:
+    return log.read_text().splitlines()
+
+
+def test_extending_keeps_the_logged_trials(
+    checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    log = tmp_path / "eval.jsonl"
+    assert _eval(checkpoint, log, 2) == 0
+    capsys.readouterr()
+    first = _lines(log)
+    assert len(first) == 2 and all(json.loads(line)["policy_id"] for line in first)
+    # Mark the logged trials so a rerun (which would rewrite them) shows.
+    marked = [json.dumps({**json.loads(line), "seconds": 1e6}) for line in first]
+    log.write_text("\n".join(marked) + "\n")
+
+    assert _eval(checkpoint, log, 3, "--resume") == 0
+    report = json.loads(capsys.readouterr().out)
+    lines = _lines(log)
+    assert report["trials"] == 3 and report["resumed"] == 2
+    assert lines[:2] == marked
+    assert [json.loads(line)["trial"] for line in lines] == [0, 1, 2]
+    # The same three trials from scratch: the same seeds in the same order.
+    fresh = tmp_path / "fresh.jsonl"
+    assert _eval(checkpoint, fresh, 3) == 0
+    assert [json.loads(line)["seed"] for line in _lines(fresh)] == [
+        json.loads(line)["seed"] for line in lines
+    ]
+
+
+def test_a_cut_off_last_line_runs_again(
+    checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    log = tmp_path / "eval.jsonl"
+    assert _eval(checkpoint, log, 2) == 0
+    whole = _lines(log)
+    log.write_text(whole[0] + "\n" + whole[1][: len(whole[1]) // 2])
+    capsys.readouterr()
+    assert _eval(checkpoint, log, 2, "--resume") == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["resumed"] == 1 and report["trials"] == 2
+    lines = _lines(log)
+    assert lines[0] == whole[0]
+    assert json.loads(lines[1])["seed"] == json.loads(whole[1])["seed"]
+
+
+def _one_line_error(capsys: pytest.CaptureFixture) -> str:
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith("automa eval: error: ")
+    return err
+
+
+def test_a_log_of_another_evaluation_is_refused_and_kept(
+    checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    log = tmp_path / "eval.jsonl"
+    assert _eval(checkpoint, log, 2) == 0
+    before = log.read_text()
+    capsys.readouterr()
+    # Another seed stream: trial 0 would get another seed.
+    assert _eval(checkpoint, log, 2, "--resume", "--seed", "5") == 2
+    assert f"{log}:1: trial 0 ran seed" in _one_line_error(capsys)
+    # Fewer trials than the log holds: resuming would drop the extra ones.
+    assert _eval(checkpoint, log, 1, "--resume") == 2
+    assert f"{log}:2: trial 1" in _one_line_error(capsys)
+    # Another checkpoint.
+    other = [json.loads(line) for line in before.splitlines()]
+    other[0]["policy_id"] = "0" * 16
+    log.write_text("".join(json.dumps(record) + "\n" for record in other))
+    assert _eval(checkpoint, log, 2, "--resume") == 2
+    assert "another checkpoint" in _one_line_error(capsys)
+    # Not a trial log at all (a bad line before the last).
+    log.write_text("not json\n" + before)
+    assert _eval(checkpoint, log, 2, "--resume") == 2
+    assert f"{log}:1: not a trial record" in _one_line_error(capsys)
+    assert log.read_text() == "not json\n" + before  # nothing was rewritten
