@@ -13,6 +13,7 @@ from automa_dsl import commands
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_TOOL_ERROR = 2
+EXIT_INTERRUPTED = 130  # the shell's code for a command stopped by SIGINT
 
 
 class CommandError(Exception):
@@ -54,7 +55,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return error.exit_code
     except KeyboardInterrupt:
         print(f"automa {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except BrokenPipeError:
         return EXIT_OK
 

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from automa_dsl.cli import EXIT_OK, CommandError
+from automa_dsl.cli import EXIT_INTERRUPTED, EXIT_OK, CommandError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -79,7 +79,10 @@ def run(args: argparse.Namespace) -> int:
             dynamic_ncols=True,
         )
 
+    finished = [0]
+
     def progress(trial, done) -> None:  # noqa: ANN001
+        finished[0] = len(done)
         if bar is not None:
             bar.n = len(done) - 1  # a resumed run starts past the trials it kept
             bar.set_postfix(
@@ -107,6 +110,15 @@ def run(args: argparse.Namespace) -> int:
         )
     except (PolicyError, TrialLogError) as error:
         raise CommandError(str(error)) from None
+    except KeyboardInterrupt:
+        if bar is not None:
+            bar.close()
+        print(
+            f"automa eval: interrupted after {finished[0]} of {args.trials} trials; they are "
+            f"in {log}: the same command with --resume runs the rest",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
     finally:
         if bar is not None:
             bar.close()

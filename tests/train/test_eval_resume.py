@@ -124,3 +124,33 @@ def test_a_log_of_another_evaluation_is_refused_and_kept(
     assert _eval(checkpoint, log, 2, "--resume") == 2
     assert f"{log}:1: not a trial record" in _one_line_error(capsys)
     assert log.read_text() == "not json\n" + before  # nothing was rewritten
+
+
+def test_an_interrupted_evaluation_says_how_to_finish(
+    checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from automa_robot import rollout
+
+    real = rollout.run_trial
+    calls = []
+
+    def stopped_on_the_second(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        calls.append(args)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    log = tmp_path / "eval.jsonl"
+    monkeypatch.setattr(rollout, "run_trial", stopped_on_the_second)
+    assert _eval(checkpoint, log, 3) == 130
+    err = capsys.readouterr().err.strip()
+    assert err == (
+        f"automa eval: interrupted after 1 of 3 trials; they are in {log}: "
+        "the same command with --resume runs the rest"
+    )
+    assert len(_lines(log)) == 1
+    monkeypatch.setattr(rollout, "run_trial", real)
+    assert _eval(checkpoint, log, 3, "--resume") == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["resumed"] == 1 and report["trials"] == 3
+    assert [json.loads(line)["trial"] for line in _lines(log)] == [0, 1, 2]
