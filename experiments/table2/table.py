@@ -1,9 +1,9 @@
 """Print the results table (markdown) from the logs in experiments/table2/logs/.
 
-A run is named `<task>_<method>` in the logs (eval_, train_, log_, config_ files); its
-demo count comes from `collect_<task>.json`. Ablations add a suffix to the method, and a
-`-100demos` or `-300demos` one to both (`eval_lift_automa-100demos.json`,
-`collect_lift-100demos.json`).
+A run is named `<task>_<method>[-<variant>][-<N>demos]` in the logs (eval_, train_, log_,
+config_ files): `eval_stack_image-bc-300demos.json`. Its demo count comes from
+`collect_<task>[-<N>demos].json`. The main rows are the three methods on each task's main
+dataset (`MAIN_DATA`); every other run follows as a labelled variant.
 """
 
 from __future__ import annotations
@@ -18,23 +18,26 @@ PAPER = {  # Table II of the paper, success rate in %
     "AutoMA": {"lift": 100, "stack": 97, "stack_dist": 81, "sort": 100, "sort_dist": 88},
 }
 METHODS = {"automa": "AutoMA", "modattn": "ModAttn", "image-bc": "Image-BC"}
-# Ablations (same steps as the main runs): run suffix -> (method whose paper number
-# applies, label). The paper column is that of the method they vary.
-VARIANTS = {
-    "automa-100demos": ("AutoMA", "AutoMA, 100 demos"),
-    "automa-shift4-100demos": ("AutoMA", "AutoMA, 100 demos, ±4 px image shift"),
-    "automa-hand-100demos": ("AutoMA", "AutoMA, 100 demos, + HandLoc (lift_hand.hier)"),
-    "modattn-shift4-100demos": ("ModAttn", "ModAttn, 100 demos, ±4 px image shift"),
-    "image-bc-100demos": ("Image-BC", "Image-BC, 100 demos"),
-    "automa-300demos": ("AutoMA", "AutoMA, 300 demos"),
-    "automa-6k-300demos": ("AutoMA", "AutoMA, 300 demos, 6,000 steps"),
-    "automa-occluded-300demos": ("AutoMA", "AutoMA, 300 demos, occluded_points (occluded.toml)"),
-    "automa-chunk10": ("AutoMA", "AutoMA, action chunks of 10"),
-    "automa-chunk10-300demos": ("AutoMA", "AutoMA, 300 demos, action chunks of 10"),
-    "automa-chunk20-300demos": ("AutoMA", "AutoMA, 300 demos, action chunks of 20"),
-    "modattn-chunk10": ("ModAttn", "ModAttn, action chunks of 10"),
-}
 TASKS = ("lift", "stack", "stack_dist", "sort", "sort_dist")
+# The dataset suffix of each task's main rows: the largest set all three methods ran on.
+MAIN_DATA = {
+    "lift": "",
+    "stack": "-300demos",
+    "stack_dist": "-300demos",
+    "sort": "",
+    "sort_dist": "",
+}
+DEMO_SUFFIXES = ("-100demos", "-300demos")
+# Variants (same steps as the main runs unless they say so), in the order they are listed.
+VARIANTS = {
+    "": "",
+    "-shift4": "±4 px image shift",
+    "-hand": "+ HandLoc (lift_hand.hier)",
+    "-6k": "6,000 steps",
+    "-occluded": "occluded_points (occluded.toml)",
+    "-chunk10": "action chunks of 10",
+    "-chunk20": "action chunks of 20",
+}
 
 
 def _read(path: Path) -> dict | None:
@@ -44,20 +47,54 @@ def _read(path: Path) -> dict | None:
         return None
 
 
-def _row(task: str, run: str, label: str, paper: int) -> str | None:
+def _split(run: str) -> tuple[str, str, str] | None:
+    """Cut a run name into (method, variant, dataset suffix); None if it is not one."""
+    method = next((m for m in sorted(METHODS, key=len, reverse=True) if run.startswith(m)), None)
+    if method is None:
+        return None
+    rest = run[len(method) :]
+    data = next((s for s in DEMO_SUFFIXES if rest.endswith(s)), "")
+    variant = rest[: len(rest) - len(data)]
+    return (method, variant, data) if variant in VARIANTS else None
+
+
+def _demos(task: str, data: str) -> int | None:
+    collect = _read(LOGS / f"collect_{task}{data}.json")
+    return collect["demos"] if collect else None
+
+
+def _row(task: str, run: str, label: str, paper: int, demos: int | None) -> str | None:
     evaluation = _read(LOGS / f"eval_{task}_{run}.json")
     train = _read(LOGS / f"train_{task}_{run}.json")
     if evaluation is None or train is None:
         return None
-    suffix = next((s for s in ("-100demos", "-300demos") if run.endswith(s)), "")
-    collect = _read(LOGS / f"collect_{task}{suffix}.json")
     low, high = evaluation["wilson_95"]
     return (
         f"| {label} | {task} | {evaluation['success_rate']:.0%} ({low:.0%}-{high:.0%}) | "
-        f"{evaluation['trials']} | {paper}% | {collect['demos'] if collect else '?'} | "
+        f"{evaluation['trials']} | {paper}% | {demos if demos else '?'} | "
         f"{train['steps']} | {train['seconds'] / 60:.1f} min | 128 px | "
         f"{evaluation['policy_ms_per_step']:.1f} |"
     )
+
+
+def _runs(task: str) -> list[tuple[str, str, str, str]]:
+    """Every evaluated run of a task as (run, method, variant, data), in listing order."""
+    found = []
+    for path in LOGS.glob(f"eval_{task}_*.json"):
+        run = path.stem[len(f"eval_{task}_") :]
+        parts = _split(run)
+        if parts is not None:
+            found.append((run, *parts))
+    order = list(VARIANTS)
+    methods = list(METHODS)
+    found.sort(
+        key=lambda r: (
+            order.index(r[2]),
+            DEMO_SUFFIXES.index(r[3]) if r[3] else -1,
+            methods.index(r[1]),
+        )
+    )
+    return found
 
 
 def main() -> None:
@@ -66,17 +103,20 @@ def main() -> None:
         "train wall time (2 cores) | image | policy ms/step |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    ablations = []
+    variants = []
     for task in TASKS:
-        for method, name in METHODS.items():
-            row = _row(task, method, name, PAPER[name][task])
+        main_demos = _demos(task, MAIN_DATA[task])
+        for run, method, variant, data in _runs(task):
+            name = METHODS[method]
+            demos = _demos(task, data)
+            is_main = variant == "" and data == MAIN_DATA[task]
+            details = [f"{demos} demos"] if demos != main_demos else []
+            details += [VARIANTS[variant]] if variant else []
+            label = ", ".join([name, *details])
+            row = _row(task, run, label, PAPER[name][task], demos)
             if row is not None:
-                rows.append(row)
-        for run, (name, label) in VARIANTS.items():
-            row = _row(task, run, label, PAPER[name][task])
-            if row is not None:
-                ablations.append(row)
-    print("\n".join(rows + ablations))
+                (rows if is_main else variants).append(row)
+    print("\n".join(rows + variants))
 
 
 if __name__ == "__main__":
