@@ -31,3 +31,10 @@ def automa(*argv: str) -> int:
     from automa_dsl.cli import main
 
     return main(list(argv))
+
+
+def train_lift(data: Path, out: Path, *flags: str) -> int:
+    """Train the tiny Lift model on `data` into `out` (the flags add to TINY)."""
+    return automa(
+        "train", str(LIFT), "--data", str(data), "--out", str(out), "--quiet", *TINY, *flags
+    )

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.train.conftest import LIFT, ROOT, TINY, automa
+from tests.train.conftest import LIFT, ROOT, TINY, automa, train_lift
 
 
 def _one_line(capsys: pytest.CaptureFixture, command: str) -> str:
@@ -19,23 +19,7 @@ def _one_line(capsys: pytest.CaptureFixture, command: str) -> str:
 @pytest.fixture(scope="module")
 def run(lift_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("errors") / "run"
-    assert (
-        automa(
-            "train",
-            str(LIFT),
-            "--data",
-            str(lift_data),
-            "--steps",
-            "1",
-            "--batch-size",
-            "2",
-            "--out",
-            str(out),
-            "--quiet",
-            *TINY,
-        )
-        == 0
-    )
+    assert train_lift(lift_data, out, "--steps", "1", "--batch-size", "2") == 0
     return out
 
 

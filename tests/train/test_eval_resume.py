@@ -7,27 +7,13 @@ from pathlib import Path
 
 import pytest
 
-from tests.train.conftest import LIFT, TINY, automa
+from tests.train.conftest import automa, train_lift
 
 
 @pytest.fixture(scope="module")
 def checkpoint(lift_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("eval-resume") / "run"
-    status = automa(
-        "train",
-        str(LIFT),
-        "--data",
-        str(lift_data),
-        "--steps",
-        "1",
-        "--batch-size",
-        "2",
-        "--out",
-        str(out),
-        "--quiet",
-        *TINY,
-    )
-    assert status == 0
+    assert train_lift(lift_data, out, "--steps", "1", "--batch-size", "2") == 0
     return out / "latest.ckpt"
 
 

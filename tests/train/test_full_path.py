@@ -7,29 +7,16 @@ from pathlib import Path
 
 import pytest
 
-from tests.train.conftest import LIFT, TINY, automa
+from tests.train.conftest import LIFT, TINY, automa, train_lift
 
 
 @pytest.fixture(scope="module")
 def trained(lift_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("runs") / "lift"
-    status = automa(
-        "train",
-        str(LIFT),
-        "--data",
-        str(lift_data),
-        "--steps",
-        "4",
-        "--batch-size",
-        "4",
-        "--eval-every",
-        "2",
-        "--save-every",
-        "2",
-        "--out",
-        str(out),
-        "--quiet",
-        *TINY,
+    status = train_lift(
+        lift_data,
+        out,
+        *("--steps", "4", "--batch-size", "4", "--eval-every", "2", "--save-every", "2"),
     )
     assert status == 0
     return out
