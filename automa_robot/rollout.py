@@ -13,7 +13,8 @@ every step and acts on their temporal ensemble (`automa_robot.chunks`).
 demos' seeds (checked against the seeds recorded in the checkpoint), writes one JSON
 line per trial, optionally a GIF per trial with each localiser's attention drawn on the
 frame, and reports the success rate with a 95% Wilson interval and the policy's
-milliseconds per control step.
+milliseconds per control step. Each trial line names the checkpoint that ran it, so an
+evaluation can resume from its log without rerunning a trial.
 """
 
 from __future__ import annotations
@@ -354,7 +355,12 @@ def resume_trials(path: str | os.PathLike[str], seeds: list[int], policy: str) -
     log = Path(path)
     if not log.exists():
         return []
-    lines = log.read_text(encoding="utf-8").splitlines()
+    try:
+        lines = log.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as error:
+        raise TrialLogError(
+            f"{log}: cannot read it as a trial log ({error}); drop --resume to start over"
+        ) from None
     kept: dict[int, Trial] = {}
     names = set(Trial.__dataclass_fields__)
     for number, line in enumerate(lines, start=1):

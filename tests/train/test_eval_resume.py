@@ -140,3 +140,13 @@ def test_an_interrupted_evaluation_says_how_to_finish(
     report = json.loads(capsys.readouterr().out)
     assert report["resumed"] == 1 and report["trials"] == 3
     assert [json.loads(line)["trial"] for line in _lines(log)] == [0, 1, 2]
+
+
+def test_a_binary_log_is_refused(
+    checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    log = tmp_path / "eval.jsonl"
+    log.write_bytes(b"\xff\xfe\x00binary")
+    assert _eval(checkpoint, log, 1, "--resume") == 2
+    assert "cannot read it as a trial log" in _one_line_error(capsys)
+    assert log.read_bytes() == b"\xff\xfe\x00binary"
