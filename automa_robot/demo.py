@@ -141,6 +141,7 @@ def run_demo(config: DemoConfig, progress: bool = True, say: Any = print) -> Dem
         threads=1,
         keep_frames=True,
         on_trial=bar,
+        overwrite=True,  # each demo run evaluates afresh; its log is the demo's own
     )
     if bar is not None:
         bar.close()

@@ -359,7 +359,7 @@ def resume_trials(path: str | os.PathLike[str], seeds: list[int], policy: str) -
         lines = log.read_text(encoding="utf-8").splitlines()
     except (OSError, UnicodeDecodeError) as error:
         raise TrialLogError(
-            f"{log}: cannot read it as a trial log ({error}); drop --resume to start over"
+            f"{log}: cannot read it as a trial log ({error}); --overwrite starts over"
         ) from None
     kept: dict[int, Trial] = {}
     names = set(Trial.__dataclass_fields__)
@@ -380,24 +380,39 @@ def resume_trials(path: str | os.PathLike[str], seeds: list[int], policy: str) -
                 break  # the line a killed run was writing
             raise TrialLogError(
                 f"{log}:{number}: not a trial record; resume from an `automa eval --log` "
-                "file, or drop --resume to start over"
+                "file, or --overwrite starts over"
             ) from None
         where = f"{log}:{number}: trial {trial.trial}"
         if trial.trial in kept:
-            raise TrialLogError(f"{where} appears twice; drop --resume to start over")
+            raise TrialLogError(f"{where} appears twice; --overwrite starts over")
         if trial.policy_id is not None and trial.policy_id != policy:
             raise TrialLogError(
                 f"{where} was run by another checkpoint ({trial.policy_id}, this one is "
-                f"{policy}); give this evaluation its own --log, or drop --resume"
+                f"{policy}); give this evaluation its own --log, or --overwrite starts over"
             )
         if not 0 <= trial.trial < len(seeds) or trial.seed != seeds[trial.trial]:
             expected = seeds[trial.trial] if 0 <= trial.trial < len(seeds) else "none"
             raise TrialLogError(
                 f"{where} ran seed {trial.seed}, this evaluation's is {expected} "
-                "(another --seed, checkpoint or --trials?); use the same flags, or drop --resume"
+                "(another --seed, checkpoint or --trials?); use the same flags, or --overwrite"
             )
         kept[trial.trial] = trial
     return [kept[index] for index in sorted(kept)]
+
+
+def refuse_overwrite(path: str | os.PathLike[str]) -> None:
+    """Stop an evaluation that would replace the trials an earlier one logged."""
+    log = Path(path)
+    if not log.is_file():
+        return
+    with open(log, "rb") as stream:
+        records = sum(1 for line in stream if line.strip())
+    if records:
+        raise TrialLogError(
+            f"{log} already holds {records} logged trial{'s' if records != 1 else ''}; "
+            "--resume keeps them and runs the rest, --overwrite starts over, "
+            "or give another --log"
+        )
 
 
 def _init(checkpoint: str, task: str, robot: str, image: int, camera: str, threads: int) -> None:
@@ -497,12 +512,14 @@ def evaluate_policy(
     on_trial: Any = None,
     keep_frames: bool = False,
     resume: bool = False,
+    overwrite: bool = False,
 ) -> tuple[EvalReport, list[Trial], list[np.ndarray]]:
     """Run `trials` episodes of `task` with the policy in `checkpoint`.
 
     With `resume`, the trials already in `trial_log` (same seeds, same checkpoint) are kept
     and only the missing ones run, so a killed evaluation, or one extended to more trials,
-    repeats nothing.
+    repeats nothing. Without it, a `trial_log` that holds trials is replaced only with
+    `overwrite`: an hour of logged trials is not lost to a repeated command.
     """
     from automa_robot.tasks import task_spec
 
@@ -520,6 +537,8 @@ def evaluate_policy(
     earlier: list[Trial] = []
     if resume and trial_log:
         earlier = resume_trials(trial_log, seeds, policy_id(checkpoint))
+    elif trial_log and not overwrite:
+        refuse_overwrite(trial_log)
     done = {trial.trial for trial in earlier}
     jobs = [
         (i, s, video_dir if i in with_video else None, max_steps)

@@ -36,11 +36,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="per-trial JSON lines (default: beside CKPT, eval_<task>.jsonl)",
     )
-    parser.add_argument(
+    existing = parser.add_mutually_exclusive_group()
+    existing.add_argument(
         "--resume",
         action="store_true",
         help="keep the trials already in the log (same checkpoint and seeds) and run only "
         "the missing ones: finish a killed evaluation, or extend one to more --trials",
+    )
+    existing.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the trials already in the log (without it, or --resume, a log that "
+        "holds trials is refused)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -107,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
             max_steps=args.max_steps,
             on_trial=progress,
             resume=args.resume,
+            overwrite=args.overwrite,
         )
     except (PolicyError, TrialLogError) as error:
         raise CommandError(str(error)) from None

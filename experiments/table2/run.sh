@@ -45,9 +45,9 @@ for method in $METHODS; do
   fi
   cp "$run/log.jsonl" "$LOGS/log_${TASK}_$method.jsonl"
   cp "$run/config.json" "$LOGS/config_${TASK}_$method.json"
+  # --resume: a killed script finishes its evaluation; eval itself writes eval_*.json.
   "$AUTOMA" eval "$run/latest.ckpt" --task "$TASK" --trials "$TRIALS" --workers "$WORKERS" \
-    --video "$run/videos" --videos 3 --log "$LOGS/eval_${TASK}_$method.jsonl" --quiet --json \
-    > "$LOGS/eval_${TASK}_$method.json"
+    --video "$run/videos" --videos 3 --log "$LOGS/eval_${TASK}_$method.jsonl" --quiet --resume
   if [ "$method" != image-bc ]; then
     "$AUTOMA" inspect "$run/latest.ckpt" --data "data/$TASK.hdf5" --json \
       > "$LOGS/inspect_${TASK}_$method.json"

@@ -150,3 +150,33 @@ def test_a_binary_log_is_refused(
     assert _eval(checkpoint, log, 1, "--resume") == 2
     assert "cannot read it as a trial log" in _one_line_error(capsys)
     assert log.read_bytes() == b"\xff\xfe\x00binary"
+
+
+def test_a_logged_evaluation_is_not_overwritten_by_accident(
+    checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    log = tmp_path / "eval.jsonl"
+    assert _eval(checkpoint, log, 2) == 0
+    before = log.read_text()
+    capsys.readouterr()
+    assert _eval(checkpoint, log, 2) == 2
+    err = _one_line_error(capsys)
+    assert f"{log} already holds 2 logged trials" in err and "--overwrite" in err
+    assert log.read_text() == before
+    # --overwrite starts over: one trial now, the same first seed.
+    assert _eval(checkpoint, log, 1, "--overwrite") == 0
+    lines = _lines(log)
+    first_seed = json.loads(before.splitlines()[0])["seed"]
+    assert len(lines) == 1 and json.loads(lines[0])["seed"] == first_seed
+    # An empty log is nothing to keep.
+    log.write_text("")
+    assert _eval(checkpoint, log, 1) == 0
+
+
+def test_resume_and_overwrite_exclude_each_other(
+    checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    with pytest.raises(SystemExit) as stopped:
+        _eval(checkpoint, tmp_path / "eval.jsonl", 1, "--resume", "--overwrite")
+    assert stopped.value.code == 2
+    assert "not allowed with argument" in capsys.readouterr().err
