@@ -1,10 +1,12 @@
 """Modularity inspection (the paper's Table III) for any hierarchy's trained policy.
 
-For every category module: accuracy. For every point2d module: pixel error, mean ± sd,
-in pixels of the image it reads. For every vector module labelled with the end-effector
-pose (`field(robot0_eef_pose)`, or `eef_pos`): the position error in cm, mean ± sd, after
-undoing the normalisation. Computed on the validation demos of the run when the dataset
-is the one it was trained on, else on every demo of the dataset.
+For every category module: accuracy, beside the majority-class rate that a constant guess
+would get (a module whose labels hold one class scores 100% and shows nothing). For every
+point2d module: pixel error, mean ± sd, in pixels of the image it reads. For every vector
+module labelled with the end-effector pose (`field(robot0_eef_pose)`, or `eef_pos`): the
+position error in cm, mean ± sd, after undoing the normalisation. Computed on the
+validation demos of the run when the dataset is the one it was trained on, else on every
+demo of the dataset.
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ def inspect_policy(
             )
     demos = _concat(records, plan, policy.stats)
     sums: dict[str, list[np.ndarray]] = {}
+    classes: dict[str, list[np.ndarray]] = {}
     model = policy.model
     with torch.no_grad():
         for begin in range(0, len(demos), batch_size):
@@ -66,6 +69,7 @@ def inspect_policy(
                 label = batch.labels[head.module].numpy()[present]
                 if head.type == "category":
                     value = (prediction.argmax(-1) == label).astype(np.float64)
+                    classes.setdefault(head.module, []).append(label.astype(np.int64))
                 elif head.type == "point2d":
                     value = np.linalg.norm(prediction - label, axis=-1)
                 elif (
@@ -99,9 +103,13 @@ def inspect_policy(
             "samples": int(values.size),
         }
         if head.type == "category":
+            labels = np.concatenate(classes[head.module])
+            counts = np.bincount(labels)
             report["category"][head.module] = {
                 "accuracy": stats["mean"],
                 "samples": stats["samples"],
+                "classes": int((counts > 0).sum()),
+                "majority": float(counts.max() / labels.size),
             }
         elif head.type == "point2d":
             report["point2d"][head.module] = {
@@ -127,7 +135,11 @@ def render(report: dict[str, Any]) -> str:
         f"{report['samples']} steps) of {report['dataset']}"
     ]
     for module, value in report["category"].items():
-        lines.append(f"  {module:<12} category  accuracy {value['accuracy']:.1%}")
+        if value["classes"] == 1:
+            baseline = "one class in these labels: says nothing"
+        else:
+            baseline = f"majority class {value['majority']:.1%} of {value['classes']}"
+        lines.append(f"  {module:<12} category  accuracy {value['accuracy']:.1%} ({baseline})")
     for module, value in report["point2d"].items():
         lines.append(f"  {module:<12} point2d   {value['mean_px']:.2f} ± {value['sd_px']:.2f} px")
     for module, value in report["end_effector"].items():

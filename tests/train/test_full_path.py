@@ -102,9 +102,33 @@ def test_inspect_reports_table_three(
     report = json.loads(capsys.readouterr().out)
     assert set(report["category"]) == {"Object"}
     assert 0.0 <= report["category"]["Object"]["accuracy"] <= 1.0
+    # Lift names one object: its labels hold one class, which the report says.
+    assert report["category"]["Object"]["classes"] == 1
+    assert report["category"]["Object"]["majority"] == 1.0
     loc = report["point2d"]["RedLoc"]
     assert loc["mean_px"] >= 0 and loc["sd_px"] >= 0 and loc["samples"] > 0
     assert report["end_effector"]["Arm"]["mean_cm"] >= 0
+    assert automa("inspect", str(trained / "latest.ckpt"), "--data", str(lift_data)) == 0
+    assert "one class in these labels" in capsys.readouterr().out
+
+
+def test_inspect_text_shows_the_majority_class_rate() -> None:
+    from automa_robot.inspect import render
+
+    report = {
+        "kind": "automa",
+        "demos": 2,
+        "split": "val",
+        "samples": 10,
+        "dataset": "d.hdf5",
+        "category": {
+            "Object": {"accuracy": 0.9, "samples": 10, "classes": 3, "majority": 0.6},
+        },
+        "point2d": {},
+        "end_effector": {},
+        "other": {},
+    }
+    assert "accuracy 90.0% (majority class 60.0% of 3)" in render(report)
 
 
 def test_baselines_train_and_load(lift_data: Path, tmp_path: Path) -> None:
