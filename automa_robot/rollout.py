@@ -552,8 +552,14 @@ def evaluate_policy(
         from automa_dsl.files import atomic_write_text
 
         # The kept trials are rewritten first (dropping a cut-off line), then appended to.
-        atomic_write_text(trial_log, "".join(json.dumps(asdict(t)) + "\n" for t in earlier))
-        log = open(trial_log, "a", encoding="utf-8")  # noqa: SIM115
+        try:
+            atomic_write_text(trial_log, "".join(json.dumps(asdict(t)) + "\n" for t in earlier))
+            log = open(trial_log, "a", encoding="utf-8")  # noqa: SIM115
+        except OSError as error:
+            raise TrialLogError(
+                f"{trial_log}: cannot write the trial log ({error.strerror or error}); "
+                "give --log a file path in a writable folder"
+            ) from None
     begin = time.perf_counter()
 
     def record(trial: Trial) -> None:

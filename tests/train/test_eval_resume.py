@@ -180,3 +180,14 @@ def test_resume_and_overwrite_exclude_each_other(
         _eval(checkpoint, tmp_path / "eval.jsonl", 1, "--resume", "--overwrite")
     assert stopped.value.code == 2
     assert "not allowed with argument" in capsys.readouterr().err
+
+
+def test_a_log_that_cannot_be_written_is_one_line(
+    checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    folder = tmp_path / "a-folder"
+    folder.mkdir()
+    assert _eval(checkpoint, folder, 1) == 2
+    assert f"{folder}: cannot write the trial log" in _one_line_error(capsys)
+    assert folder.is_dir() and not any(folder.iterdir())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-folder"]  # no temp file left
