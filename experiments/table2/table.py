@@ -1,9 +1,10 @@
 """Print the results table (markdown) from the logs in experiments/table2/logs/.
 
-A run is named `<task>_<method>[-<variant>][-<N>demos]` in the logs (eval_, train_, log_,
-config_ files): `eval_stack_image-bc-300demos.json`. Its demo count comes from
-`collect_<task>[-<N>demos].json`. The main rows are the three methods on each task's main
-dataset (`MAIN_DATA`); every other run follows as a labelled variant.
+A run is named `<task>_<method>[-<variant>][-<dataset>]` in the logs (eval_, train_, log_,
+config_ files): `eval_stack_image-bc-300demos.json`. The dataset suffix names its collection,
+`collect_<task>[-<dataset>].json`, which gives the demo count. The main rows are the three
+methods on each task's main dataset (`MAIN_DATA`); every other run follows as a labelled
+variant.
 """
 
 from __future__ import annotations
@@ -24,10 +25,15 @@ MAIN_DATA = {
     "lift": "",
     "stack": "-300demos",
     "stack_dist": "-300demos",
-    "sort": "",
-    "sort_dist": "",
+    "sort": "-recollected",
+    "sort_dist": "-recollected",
 }
-DEMO_SUFFIXES = ("-100demos", "-300demos")
+DEMO_SUFFIXES = ("-100demos", "-300demos", "-recollected")
+# How a row on another collection of as many demos as the main rows is told apart.
+SAME_SIZE = {
+    "": "first collection",
+    "-recollected": "second collection",
+}
 # Variants (same steps as the main runs unless they say so), in the order they are listed.
 VARIANTS = {
     "": "",
@@ -110,7 +116,12 @@ def main() -> None:
             name = METHODS[method]
             demos = _demos(task, data)
             is_main = variant == "" and data == MAIN_DATA[task]
-            details = [f"{demos} demos"] if demos != main_demos else []
+            if demos != main_demos:
+                details = [f"{demos} demos"]
+            elif data != MAIN_DATA[task]:
+                details = [f"{demos} demos, {SAME_SIZE.get(data, data.lstrip('-'))}"]
+            else:
+                details = []
             details += [VARIANTS[variant]] if variant else []
             label = ", ".join([name, *details])
             row = _row(task, run, label, PAPER[name][task], demos)
