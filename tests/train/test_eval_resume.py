@@ -86,13 +86,20 @@ def _one_line_error(capsys: pytest.CaptureFixture) -> str:
     return err
 
 
+def _two_logged_trials(
+    checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> tuple[Path, str]:
+    """A fresh log of two trials, and its text."""
+    log = tmp_path / "eval.jsonl"
+    assert _eval(checkpoint, log, 2) == 0
+    capsys.readouterr()
+    return log, log.read_text()
+
+
 def test_a_log_of_another_evaluation_is_refused_and_kept(
     checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
-    log = tmp_path / "eval.jsonl"
-    assert _eval(checkpoint, log, 2) == 0
-    before = log.read_text()
-    capsys.readouterr()
+    log, before = _two_logged_trials(checkpoint, tmp_path, capsys)
     # Another seed stream: trial 0 would get another seed.
     assert _eval(checkpoint, log, 2, "--resume", "--seed", "5") == 2
     assert f"{log}:1: trial 0 ran seed" in _one_line_error(capsys)
@@ -155,10 +162,7 @@ def test_a_binary_log_is_refused(
 def test_a_logged_evaluation_is_not_overwritten_by_accident(
     checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
-    log = tmp_path / "eval.jsonl"
-    assert _eval(checkpoint, log, 2) == 0
-    before = log.read_text()
-    capsys.readouterr()
+    log, before = _two_logged_trials(checkpoint, tmp_path, capsys)
     assert _eval(checkpoint, log, 2) == 2
     err = _one_line_error(capsys)
     assert f"{log} already holds 2 logged trials" in err and "--overwrite" in err
