@@ -135,6 +135,10 @@ class TaskEnv:
         rng = np.random.default_rng(seed)
         episode = _SAMPLERS[self.spec.name](self, rng, seed)
         self.env.episode_rng = rng
+        # robosuite draws its own variation (PickPlace's arm start-pose jitter) from env.rng,
+        # which it seeds once per process; a child of the episode's generator ties that to
+        # the seed too (spawning leaves the generator's own draws, and so the layout, as is).
+        self.env.rng = rng.spawn(1)[0]
         self.last_obs = self.env.reset()
         # PickPlace objects are placed in the air and drop; let them come to rest.
         if self.spec.name.startswith("sort"):

@@ -32,10 +32,6 @@ class SortBins(PickPlace):
         super().__init__(robots=robots, **kwargs)
 
     def _reset_internal(self) -> None:
-        # PickPlace jitters the arm's start pose from self.rng, which robosuite seeds once per
-        # process; a child of the episode's generator makes it a function of the episode seed
-        # (spawning leaves the generator's own draws, and so the layout, as they were).
-        self.rng = self.episode_rng.spawn(1)[0]
         super()._reset_internal()
         if self.deterministic_reset:
             return
