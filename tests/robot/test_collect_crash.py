@@ -12,7 +12,7 @@ from pathlib import Path
 import h5py
 
 from automa_robot.collect import parts_dir
-from automa_robot.dataset import demo_names
+from automa_robot.dataset import demo_names, stored_episodes
 
 # The installed entry point, as users run it.
 AUTOMA = [str(Path(sys.executable).with_name("automa"))]
@@ -33,12 +33,16 @@ def finished_episodes(out: Path) -> set[int]:
     return episodes
 
 
-def merged(out: Path) -> int:
-    """Demos in the dataset file itself (0 before the first merge)."""
-    if not out.exists():
-        return 0
-    with h5py.File(out, "r") as handle:
-        return len(demo_names(handle))
+def merged_and_waiting(out: Path) -> tuple[set[int], set[int]]:
+    """Episodes in the dataset, then those waiting in part files and not in it.
+
+    The dataset is read first: a part seen afterwards and missing from it stays safe
+    until the kill, as a part or merged, because the collector deletes a part only after
+    the rename that merges it. Reading in the other order races that merge.
+    """
+    stored = stored_episodes(out)
+    waiting = {int(part.stem.split("_")[-1]) for part in parts_dir(out).glob("episode_*.h5")}
+    return stored, waiting - stored
 
 
 def collect_command(out: Path) -> list[str]:
@@ -66,7 +70,8 @@ def test_kill_during_collect_loses_nothing(tmp_path):
     deadline = time.monotonic() + 120
     # Kill once two demos are merged and a third waits in a part file.
     while time.monotonic() < deadline and process.poll() is None:
-        if len(list(parts_dir(out).glob("episode_*.h5"))) >= 1 and merged(out) >= 2:
+        stored, waiting = merged_and_waiting(out)
+        if len(stored) >= 2 and waiting:
             break
         time.sleep(0.1)
     assert process.poll() is None, process.communicate()[1].decode()[-2000:]
