@@ -1,0 +1,67 @@
+"""Add a `labels/grasp_yaw` field to a dataset: the yaw at which the hand will next close.
+
+Usage: python experiments/table2/grasp_yaw.py IN.hdf5 OUT.hdf5
+
+The label is taken from the recorded robot data alone: at each step, the hand's yaw (the
+world-plane heading of its x axis) at the next step where the demonstrated gripper action
+closes; after the last close, the yaw of that close. It is stored as
+(cos 2(yaw - y0), sin 2(yaw - y0)), y0 the hand's yaw at the first step, because a
+parallel gripper closes the same way at yaw and yaw + 180 degrees. A hierarchy reads it
+with `field(grasp_yaw)`, as a module that must tell from the image how the named object
+lies. OUT is written beside itself and renamed into place; IN is not changed.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import h5py
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+POSE_KEY = "obs/robot0_eef_pose"  # position, rotation vector, finger opening
+CLOSED = 0.0  # a gripper action above this closes the hand
+
+
+def grasp_yaw(actions: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """(T, 2) label for one demo from its (T, 7) actions and (T, 7) hand poses."""
+    heading = Rotation.from_rotvec(pose[:, 3:6]).apply([1.0, 0.0, 0.0])
+    yaw = np.arctan2(heading[:, 1], heading[:, 0])
+    closing = actions[:, 6] > CLOSED
+    # A close starts where the gripper action turns to closed.
+    starts = np.flatnonzero(closing & ~np.concatenate([[False], closing[:-1]]))
+    if starts.size == 0:
+        target = np.full(len(yaw), yaw[-1])
+    else:
+        following = np.searchsorted(starts, np.arange(len(yaw)))
+        target = yaw[starts[np.minimum(following, starts.size - 1)]]
+    relative = 2.0 * (target - yaw[0])
+    return np.stack([np.cos(relative), np.sin(relative)], axis=1).astype(np.float32)
+
+
+def main(source: Path, out: Path) -> None:
+    """Copy ``source`` to ``out`` with `labels/grasp_yaw` in every demo."""
+    handle, name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+    os.close(handle)
+    temp = Path(name)
+    try:
+        shutil.copyfile(source, temp)
+        with h5py.File(temp, "r+") as data_file:
+            for demo in data_file["data"].values():
+                label = grasp_yaw(demo["actions"][:], demo[POSE_KEY][:])
+                if "labels/grasp_yaw" in demo:
+                    del demo["labels/grasp_yaw"]
+                demo.create_dataset("labels/grasp_yaw", data=label)
+        os.replace(temp, out)
+    finally:
+        temp.unlink(missing_ok=True)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 3:
+        sys.exit("usage: grasp_yaw.py IN.hdf5 OUT.hdf5")
+    main(Path(sys.argv[1]), Path(sys.argv[2]))
