@@ -43,6 +43,8 @@ VARIANTS = {
     "-occluded": "occluded_points (occluded.toml)",
     "-chunk10": "action chunks of 10",
     "-chunk20": "action chunks of 20",
+    "-chunk10-seed1": "action chunks of 10, training seed 1",
+    "-6k-chunk10": "6,000 steps, action chunks of 10",
 }
 
 
