@@ -6,11 +6,13 @@ point2d module: pixel error, mean ± sd, in pixels of the image it reads. For ev
 module labelled with the end-effector pose (`field(robot0_eef_pose)`, or `eef_pos`): the
 position error in cm, mean ± sd, after undoing the normalisation. Computed on the
 validation demos of the run when the dataset is the one it was trained on, else on every
-demo of the dataset.
+demo of the dataset; `load_split` and `predict` serve other per-demo scores too.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,17 +23,29 @@ from automa_robot.policy_data import PolicyDataError, _concat, read_demos, z_par
 EEF_FIELDS = ("robot0_eef_pose", "eef_pos", "robot0_eef_pos")
 
 
-def inspect_policy(
-    checkpoint: str, dataset: str, split: str = "auto", batch_size: int = 128
-) -> dict[str, Any]:
-    """Table III numbers for `checkpoint` on `dataset`."""
-    import torch
+SPLITS = ("auto", "val", "train", "all")
 
-    from automa_dsl.model import FieldLabel
+
+@dataclass
+class SplitDemos:
+    """A loaded policy and the demos of one split of a dataset, normalised as it was trained."""
+
+    policy: Any
+    plan: Any
+    records: list[Any]
+    demos: Any
+    split: str
+
+
+def load_split(
+    checkpoint: str, dataset: str, split: str = "auto", max_demos: int | None = None
+) -> SplitDemos:
+    """Load `checkpoint` and the demos of `dataset` in `split` (auto: val on its own data)."""
     from automa_robot.rollout import Policy, PolicyError
-    from compiler.batch import make_batch
     from compiler.checkpoint import read_checkpoint
 
+    if split not in SPLITS:
+        raise PolicyDataError(f"unknown split {split!r}; use one of {', '.join(SPLITS)}")
     policy = Policy.load(checkpoint)
     if policy.kind == "image-bc":
         raise PolicyError("Image-BC has no modules to inspect; inspect an AutoMA or ModAttn run")
@@ -39,52 +53,87 @@ def inspect_policy(
     plan = policy.plan
     records, _, _ = read_demos(Path(dataset), hierarchy, plan)
     details = policy.details
-    same = (
-        Path(details.get("source", "")).resolve() == Path(dataset).resolve()
-        or Path(policy.dataset.source).resolve() == Path(dataset).resolve()
-    )
+    same = _is_training_dataset(details, policy.dataset.source, dataset, records)
     if split == "auto":
         split = "val" if same and details.get("val_demos") else "all"
-    if split == "val":
-        wanted = set(details.get("val_demos", []))
+    if split in ("val", "train") and not same:
+        raise PolicyDataError(
+            f"{dataset} is not the dataset this run was trained on (its demos have other "
+            "episode seeds), so it has no validation or training split; use --split all"
+        )
+    if split in ("val", "train"):
+        # Demo names, not positions, because a dataset grows by appending demos.
+        wanted = set(details.get(f"{split}_demos", []))
         records = [r for r in records if r.name in wanted]
         if not records:
+            kind = "validation" if split == "val" else "training"
             raise PolicyDataError(
-                f"{dataset} holds none of the run's validation demos; use --split all"
+                f"{dataset} holds none of the run's {kind} demos; use --split all"
             )
-    demos = _concat(records, plan, policy.stats)
+    records = records[:max_demos]
+    return SplitDemos(policy, plan, records, _concat(records, plan, policy.stats), split)
+
+
+def _is_training_dataset(
+    details: dict[str, Any], source: str, dataset: str, records: list[Any]
+) -> bool:
+    """Whether `dataset` holds the run's demos: every episode seed it trained on, or its path."""
+    seeds = details.get("demo_seeds")
+    if seeds:
+        # Seeds name episodes; demo names (demo_0, ...) repeat in every dataset.
+        return set(seeds) <= {record.seed for record in records}
+    resolved = Path(dataset).resolve()
+    return (
+        Path(details.get("source", "")).resolve() == resolved or Path(source).resolve() == resolved
+    )
+
+
+def predict(loaded: SplitDemos, batch_size: int = 128) -> Iterator[tuple[Any, Any]]:
+    """(batch, model output) over the loaded demos in order, without gradients."""
+    import torch
+
+    from compiler.batch import make_batch
+
+    with torch.no_grad():
+        for begin in range(0, len(loaded.demos), batch_size):
+            rows = list(range(begin, min(begin + batch_size, len(loaded.demos))))
+            batch = make_batch(loaded.plan, loaded.demos, rows)
+            yield batch, loaded.policy.model(batch.inputs)
+
+
+def inspect_policy(
+    checkpoint: str, dataset: str, split: str = "auto", batch_size: int = 128
+) -> dict[str, Any]:
+    """Table III numbers for `checkpoint` on `dataset`."""
+    from automa_dsl.model import FieldLabel
+
+    loaded = load_split(checkpoint, dataset, split)
+    policy, plan, records, demos = loaded.policy, loaded.plan, loaded.records, loaded.demos
     sums: dict[str, list[np.ndarray]] = {}
     classes: dict[str, list[np.ndarray]] = {}
-    model = policy.model
-    with torch.no_grad():
-        for begin in range(0, len(demos), batch_size):
-            rows = list(range(begin, min(begin + batch_size, len(demos))))
-            batch = make_batch(plan, demos, rows)
-            output = model(batch.inputs)
-            for head in plan.heads:
-                if head.module not in batch.labels or head.output:
-                    continue
-                present = batch.present[head.module].numpy()
-                prediction = output.predictions[head.module].numpy()[present]
-                label = batch.labels[head.module].numpy()[present]
-                if head.type == "category":
-                    value = (prediction.argmax(-1) == label).astype(np.float64)
-                    classes.setdefault(head.module, []).append(label.astype(np.int64))
-                elif head.type == "point2d":
-                    value = np.linalg.norm(prediction - label, axis=-1)
-                elif (
-                    isinstance(head.supervision, FieldLabel) and head.supervision.key in EEF_FIELDS
-                ):
-                    mean, std = z_parameters(policy.stats[f"field/{head.supervision.key}"])
-                    error = (prediction - label) * std  # the mean cancels
-                    value = np.linalg.norm(error[:, :3], axis=-1) * 100.0
-                else:
-                    value = np.abs(prediction - label).mean(-1)
-                sums.setdefault(head.module, []).append(value)
+    for batch, output in predict(loaded, batch_size):
+        for head in plan.heads:
+            if head.module not in batch.labels or head.output:
+                continue
+            present = batch.present[head.module].numpy()
+            prediction = output.predictions[head.module].numpy()[present]
+            label = batch.labels[head.module].numpy()[present]
+            if head.type == "category":
+                value = (prediction.argmax(-1) == label).astype(np.float64)
+                classes.setdefault(head.module, []).append(label.astype(np.int64))
+            elif head.type == "point2d":
+                value = np.linalg.norm(prediction - label, axis=-1)
+            elif isinstance(head.supervision, FieldLabel) and head.supervision.key in EEF_FIELDS:
+                mean, std = z_parameters(policy.stats[f"field/{head.supervision.key}"])
+                error = (prediction - label) * std  # the mean cancels
+                value = np.linalg.norm(error[:, :3], axis=-1) * 100.0
+            else:
+                value = np.abs(prediction - label).mean(-1)
+            sums.setdefault(head.module, []).append(value)
     report: dict[str, Any] = {
         "checkpoint": checkpoint,
         "dataset": dataset,
-        "split": split,
+        "split": loaded.split,
         "kind": policy.kind,
         "demos": len(records),
         "samples": len(demos),

@@ -22,10 +22,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--data", required=True, metavar="DATASET", help="a robot dataset")
     parser.add_argument(
         "--split",
-        choices=("auto", "val", "all"),
+        choices=("auto", "val", "train", "all"),
         default="auto",
-        help="val: the run's validation demos; all: every demo; auto (default): val when "
-        "DATASET is the training dataset, else all",
+        help="val: the run's validation demos; train: its training demos; all: every demo; "
+        "auto (default): val when DATASET is the training dataset, else all",
     )
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
     parser.set_defaults(handler=run)

@@ -13,15 +13,14 @@ that dimension; low on both means it does not (it underfits), not that it overfi
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import numpy as np
 import torch
 
-from automa_robot.policy_data import _concat, read_demos
-from automa_robot.rollout import Policy
-from compiler.batch import make_batch
-from compiler.checkpoint import read_checkpoint
+from automa_robot.inspect import load_split, predict
+from automa_robot.policy_data import PolicyDataError
+from automa_robot.rollout import PolicyError
+from compiler.checkpoint import CheckpointError
 
 NAMES = ("dx", "dy", "dz", "rx", "ry", "rz", "grip")
 WIDTH = len(NAMES)
@@ -46,24 +45,17 @@ def main() -> None:
     parser.add_argument("--split", choices=("val", "train"), default="val")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    policy = Policy.load(args.checkpoint)
-    hierarchy = read_checkpoint(args.checkpoint).hierarchy
-    plan = policy.plan
-    records, _, _ = read_demos(Path(args.dataset), hierarchy, plan)
-    held_out = set(policy.details.get("val_demos", []))
-    if args.split == "val":
-        records = [r for r in records if r.name in held_out]
-    else:
-        records = [r for r in records if r.name not in held_out][:TRAIN_DEMOS]
-    demos = _concat(records, plan, policy.stats)
+    try:
+        limit = TRAIN_DEMOS if args.split == "train" else None
+        loaded = load_split(args.checkpoint, args.dataset, args.split, max_demos=limit)
+    except (PolicyError, PolicyDataError, CheckpointError) as error:
+        raise SystemExit(f"error: {error}") from None
+    records, output_name = loaded.records, loaded.plan.output
     predictions, labels = [], []
-    with torch.no_grad():
-        for begin in range(0, len(demos), 256):
-            rows = list(range(begin, min(begin + 256, len(demos))))
-            batch = make_batch(plan, demos, rows)
-            output = policy.model(batch.inputs)
-            predictions.append(output.predictions[plan.output].numpy()[:, :WIDTH])
-            labels.append(batch.labels[plan.output].numpy().reshape(len(rows), -1)[:, :WIDTH])
+    for batch, output in predict(loaded, batch_size=256):
+        rows = len(batch.labels[output_name])
+        predictions.append(output.predictions[output_name].numpy()[:, :WIDTH])
+        labels.append(batch.labels[output_name].numpy().reshape(rows, -1)[:, :WIDTH])
     prediction, label = np.concatenate(predictions), np.concatenate(labels)
     approach = []
     for record in records:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -63,6 +65,31 @@ def test_truncated_checkpoint(
     assert "truncated" in _one_line(capsys, "eval")
     assert automa("inspect", str(cut), "--data", str(lift_data)) == 2
     assert "truncated" in _one_line(capsys, "inspect")
+
+
+def test_inspect_splits_follow_the_episode_seeds(
+    run: Path, lift_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    import h5py
+
+    checkpoint = str(run / "latest.ckpt")
+    # A copy elsewhere holds the same episodes, so it still has the run's split.
+    copy = tmp_path / "copy.hdf5"
+    shutil.copy(lift_data, copy)
+    assert automa("inspect", checkpoint, "--data", str(copy), "--json") == 0
+    assert json.loads(capsys.readouterr().out)["split"] == "val"
+    # Another dataset reuses the demo names (demo_0, ...) but not the episode seeds.
+    other = tmp_path / "other.hdf5"
+    shutil.copy(lift_data, other)
+    with h5py.File(other, "r+") as handle:
+        for demo in handle["data"].values():
+            demo.attrs["seed"] = int(demo.attrs["seed"]) + 1
+    for split in ("val", "train"):
+        assert automa("inspect", checkpoint, "--data", str(other), "--split", split) == 2
+        assert "not the dataset this run was trained on" in _one_line(capsys, "inspect")
+    assert automa("inspect", checkpoint, "--data", str(other), "--json") == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["split"] == "all" and report["demos"] == 2
 
 
 def test_resume_errors(

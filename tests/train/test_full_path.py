@@ -108,8 +108,15 @@ def test_inspect_reports_table_three(
     loc = report["point2d"]["RedLoc"]
     assert loc["mean_px"] >= 0 and loc["sd_px"] >= 0 and loc["samples"] > 0
     assert report["end_effector"]["Arm"]["mean_cm"] >= 0
+    assert report["split"] == "val" and report["demos"] == 1
     assert automa("inspect", str(trained / "latest.ckpt"), "--data", str(lift_data)) == 0
     assert "one class in these labels" in capsys.readouterr().out
+    args = ("inspect", str(trained / "latest.ckpt"), "--data", str(lift_data), "--json")
+    assert automa(*args, "--split", "train") == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["split"] == "train" and report["demos"] == 1
+    assert automa(*args, "--split", "all") == 0
+    assert json.loads(capsys.readouterr().out)["demos"] == 2
 
 
 def test_inspect_text_shows_the_majority_class_rate() -> None:
