@@ -40,12 +40,15 @@ VARIANTS = {
     "-shift4": "±4 px image shift",
     "-hand": "+ HandLoc (lift_hand.hier)",
     "-6k": "6,000 steps",
+    "-2k": "2,000 steps",
     "-occluded": "occluded_points (occluded.toml)",
     "-chunk10": "action chunks of 10",
     "-chunk20": "action chunks of 20",
     "-chunk10-seed1": "action chunks of 10, training seed 1",
     "-chunk10-seed2": "action chunks of 10, training seed 2",
     "-6k-chunk10": "6,000 steps, action chunks of 10",
+    "-6k-chunk10-seed1": "6,000 steps, action chunks of 10, training seed 1",
+    "-12k-chunk10": "12,000 steps, action chunks of 10",
 }
 
 
