@@ -35,8 +35,11 @@ from automa_robot.dataset import (
 from automa_robot.sim import configure_runtime
 from automa_robot.tasks import DEFAULT_CAMERA, build_env_kwargs, env_class_name
 
-MERGE_EVERY = 25  # demos between merges; each merge copies the dataset once
-MERGE_INTERVAL = 120.0  # seconds between merges, whichever comes first
+MERGE_EVERY = 25  # demos between merges while the dataset is small
+# Each merge copies the whole dataset, so fixed batches would copy O(n^2) bytes. Waiting for a
+# batch of a quarter of what is stored keeps the copies to a few times the final size.
+MERGE_GROWTH = 4
+MERGE_INTERVAL = 120.0  # seconds after which a small dataset takes its waiting demos anyway
 FAILED_LOG = "failed.txt"
 
 
@@ -213,6 +216,17 @@ def _failed_episodes(parts: Path) -> set[int]:
     return {int(line) for line in log.read_text().split() if line.isdigit()}
 
 
+def merge_due(waiting: int, stored: int, merge_every: int, since_merge: float) -> bool:
+    """Whether `waiting` finished demos should be merged into the `stored` ones now."""
+    if waiting <= 0:
+        return False
+    if waiting >= max(merge_every, stored // MERGE_GROWTH):
+        return True
+    # A waiting demo is already safe in its part file; the interval only keeps a small
+    # dataset current for readers, where a copy is cheap.
+    return since_merge > MERGE_INTERVAL and stored < MERGE_GROWTH * merge_every
+
+
 def _merge(
     config: CollectConfig, meta: DatasetMeta, parts: Path, workers_running: bool = False
 ) -> int:
@@ -286,8 +300,8 @@ def _run_attempts(
         report.demos = min(have, config.demos)
         if on_attempt is not None:
             on_attempt(report, attempt)
-        overdue = unmerged and time.perf_counter() - last_merge > MERGE_INTERVAL
-        if unmerged >= config.merge_every or overdue:
+        since_merge = time.perf_counter() - last_merge
+        if merge_due(unmerged, have - unmerged, config.merge_every, since_merge):
             _merge(config, meta, parts, workers_running=config.workers > 1)
             unmerged, last_merge = 0, time.perf_counter()
 

@@ -28,7 +28,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, default=0, help="base seed of the episode stream")
     parser.add_argument("--workers", type=int, default=1, help="simulator processes")
     parser.add_argument(
-        "--merge-every", type=int, default=25, help="demos between merges into --out (default 25)"
+        "--merge-every",
+        type=int,
+        default=25,
+        help="demos between merges into --out while it is small (default 25); a larger "
+        "dataset waits for a quarter of its size, since each merge copies it",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the run report as JSON")
