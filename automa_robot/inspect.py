@@ -56,12 +56,12 @@ def load_split(
     same = _is_training_dataset(details, policy.dataset.source, dataset, records)
     if split == "auto":
         split = "val" if same and details.get("val_demos") else "all"
-    if split in ("val", "train") and not same:
-        raise PolicyDataError(
-            f"{dataset} is not the dataset this run was trained on (its demos have other "
-            "episode seeds), so it has no validation or training split; use --split all"
-        )
     if split in ("val", "train"):
+        if not same:
+            raise PolicyDataError(
+                f"{dataset} is not the dataset this run was trained on (its demos have other "
+                "episode seeds), so it has no validation or training split; use --split all"
+            )
         # Demo names, not positions, because a dataset grows by appending demos.
         wanted = set(details.get(f"{split}_demos", []))
         records = [r for r in records if r.name in wanted]
