@@ -7,6 +7,8 @@ from typing import Any, Literal
 
 TextEncoderKind = Literal["auto", "minilm", "learned"]
 TEXT_ENCODERS: tuple[str, ...] = ("auto", "minilm", "learned")
+ImageStemKind = Literal["patch", "conv"]
+IMAGE_STEMS: tuple[str, ...] = ("patch", "conv")
 
 
 class ConfigError(ValueError):
@@ -28,7 +30,10 @@ class ModelConfig:
     dropout: float = 0.0
     text_encoder: TextEncoderKind = "auto"  # auto: MiniLM when installed, else learned
     text_buckets: int = 4096  # hashed word vocabulary of the learned text encoder
-    image_channels: int = 32  # channels of the conv stem before patching
+    image_channels: int = 32  # channels of the conv stem's first stage
+    # patch: two strided convs (patch/2 px, then 2); conv: patch/4-px cells, then two 3x3
+    # stride-2 convs that see an object's outline across patch borders (how it lies).
+    image_stem: ImageStemKind = "patch"
     seed: int | None = 0  # initialisation seed; None draws from the global generator
 
     def __post_init__(self) -> None:
@@ -59,6 +64,11 @@ class ModelConfig:
         _require(
             self.image_channels > 0,
             f"ModelConfig.image_channels must be positive, got {self.image_channels}",
+        )
+        _require(
+            self.image_stem in IMAGE_STEMS,
+            f"ModelConfig.image_stem={self.image_stem!r} is unknown; "
+            f"use one of {', '.join(IMAGE_STEMS)}",
         )
 
     @property

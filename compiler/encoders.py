@@ -84,24 +84,15 @@ class MiniLMTextEncoder(TextEncoder):
 
 
 class ImageEncoder(InputEncoder):
-    """A small strided conv stem, one token per patch, with fixed 2-D sin-cos positions."""
+    """A strided conv stem, one token per patch, with fixed 2-D sin-cos positions."""
 
     def __init__(self, image: ImageType, config: ModelConfig) -> None:
         super().__init__(config.width)
         rows, columns = image.grid
         self.count = rows * columns
         self.size = (image.height, image.width)
-        channels = config.image_channels
-        # Two strided stages make the patch tokens: cheap at full resolution, and
-        # the second stage still sees where inside its patch an object lies.
-        second = (
-            next(d for d in range(2, image.patch + 1) if image.patch % d == 0)
-            if image.patch > 1
-            else 1
-        )
-        first = image.patch // second
-        self.stem = nn.Sequential(nn.Conv2d(3, channels, first, stride=first), nn.GELU())
-        self.patch = nn.Conv2d(channels, config.width, second, stride=second)
+        stem = patch_stem if config.image_stem == "patch" else conv_stem
+        self.stem, self.patch = stem(image.patch, config.image_channels, config.width)
         # Fixed positions interpolate to layouts the training set never showed.
         self.register_buffer("position", sincos_2d(rows, columns, config.width), persistent=False)
 
@@ -161,6 +152,38 @@ def build_encoder(item: InputPlan, config: ModelConfig) -> InputEncoder:
     if isinstance(input_type, ImageType):
         return ImageEncoder(input_type, config)
     return VectorEncoder(input_type, config)
+
+
+def patch_stem(patch: int, channels: int, width: int) -> tuple[nn.Module, nn.Conv2d]:
+    """Two strided stages: cheap at full resolution, and the second still sees where inside
+    its patch an object lies."""
+    second = next(d for d in range(2, patch + 1) if patch % d == 0) if patch > 1 else 1
+    first = patch // second
+    stem = nn.Sequential(nn.Conv2d(3, channels, first, stride=first), nn.GELU())
+    return stem, nn.Conv2d(channels, width, second, stride=second)
+
+
+def conv_stem(patch: int, channels: int, width: int) -> tuple[nn.Module, nn.Conv2d]:
+    """A linear map of patch/4-px cells, then two 3x3 stride-2 convs (channels doubling, up to
+    `width`) and a 1x1 projection: each token reads its cells' neighbours across the patch
+    border, at a quarter of the cost of 3x3 convs from full resolution."""
+    halvings = 0
+    while halvings < 2 and patch % (2 ** (halvings + 1)) == 0:
+        halvings += 1
+    first = patch // 2**halvings
+    layers: list[nn.Module] = []
+    incoming = 3
+    if first > 1:
+        layers += [nn.Conv2d(3, channels, first, stride=first), nn.GELU()]
+        incoming = channels
+    outgoing = channels
+    for _ in range(halvings):
+        layers += [nn.Conv2d(incoming, outgoing, 3, stride=2, padding=1), nn.GELU()]
+        incoming, outgoing = outgoing, min(2 * outgoing, max(width, channels))
+    if not layers:  # patch 1: one 3x3 stage keeps the stem more than a per-pixel map
+        layers += [nn.Conv2d(3, channels, 3, padding=1), nn.GELU()]
+        incoming = channels
+    return nn.Sequential(*layers), nn.Conv2d(incoming, width, 1)
 
 
 def sincos_2d(rows: int, columns: int, width: int) -> torch.Tensor:

@@ -8,13 +8,14 @@ import networkx as nx
 import pytest
 import torch
 
-from automa_dsl import analyse, load
+from automa_dsl import analyse, analyse_text, load
 from compiler import lower
 from compiler.config import ModelConfig
 from compiler.model import AttentionLayer, build_model, explicit_attention
 
 ROOT = Path(__file__).resolve().parents[2]
 LIBRARY = sorted((ROOT / "hierarchies").glob("*.hier"))
+LIBRARY_LIFT = ROOT / "hierarchies" / "lift.hier"
 SMALL = ModelConfig(width=32, heads=4, text_encoder="learned", text_buckets=64, image_channels=8)
 
 
@@ -259,3 +260,59 @@ def test_bad_inputs_get_clear_errors() -> None:
         model({k: v for k, v in inputs.items() if k != "EE"})
     with pytest.raises(ValueError, match="resize them"):
         model({**inputs, "Image": torch.rand(3, 3, 64, 64)})
+
+
+@pytest.mark.parametrize(
+    ("size", "patch"), [(128, 16), (128, 8), (96, 12), (24, 6), (24, 3), (8, 1)]
+)
+def test_conv_stem_makes_one_token_per_patch(size: int, patch: int) -> None:
+    text = LIBRARY_LIFT.read_text().replace("image(128, patch=16)", f"image({size}, patch={patch})")
+    hierarchy = analyse_text(text).hierarchy
+    assert hierarchy is not None
+    plan = lower(hierarchy)
+    config = ModelConfig(**{**SMALL.to_dict(), "image_stem": "conv"})
+    encoder = build_model(plan, config).inputs["Image"]
+    tokens, valid = encoder.encode(torch.rand(2, 3, size, size))
+    grid = size // patch
+    assert tokens.shape == (2, grid * grid, SMALL.width) and bool(valid.all())
+    # A linear map of patch/4-px cells (none when that is 1 px), then a 3x3 stride-2 conv
+    # for each of up to two halvings; patch 1 gets a single 3x3 conv.
+    halvings = 2 if patch % 4 == 0 else (1 if patch % 2 == 0 else 0)
+    expected = max(1, int(patch // 2**halvings > 1) + halvings)
+    convolutions = [m for m in encoder.stem.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert len(convolutions) == expected
+    if halvings:
+        assert [c.kernel_size for c in convolutions[-halvings:]] == [(3, 3)] * halvings
+
+
+def test_conv_stem_sees_an_objects_outline_that_the_patch_stem_cannot() -> None:
+    # An object's outline crosses patch borders: the conv stem's 3x3 stages let a patch's
+    # token read pixels just past its border, which the patch stem (a map per patch) cannot.
+    text = LIBRARY_LIFT.read_text().replace("image(128, patch=16)", "image(16, patch=4)")
+    hierarchy = analyse_text(text).hierarchy
+    assert hierarchy is not None
+    plan = lower(hierarchy)
+    image = torch.zeros(1, 3, 16, 16)
+    image[..., 5, 5] = 1.0  # a bright pixel inside patch (1, 1), next to patch (1, 2)'s border
+    for stem, reaches_neighbour in (("patch", False), ("conv", True)):
+        config = ModelConfig(**{**SMALL.to_dict(), "image_stem": stem})
+        encoder = build_model(plan, config).inputs["Image"]
+        with torch.no_grad():
+            blank, _ = encoder.encode(torch.zeros(1, 3, 16, 16))
+            lit, _ = encoder.encode(image)
+        changed = (lit - blank).abs().sum(-1)[0].reshape(4, 4) > 1e-6
+        assert bool(changed[1, 1])
+        assert bool(changed.sum() > 1) == reaches_neighbour, stem
+
+
+def test_the_default_stem_keeps_its_parameters() -> None:
+    plan = lower(load(LIBRARY_LIFT))
+    state = build_model(plan, SMALL).state_dict()
+    assert SMALL.image_stem == "patch"
+    assert tuple(state["inputs.Image.stem.0.weight"].shape) == (8, 3, 8, 8)
+    assert tuple(state["inputs.Image.patch.weight"].shape) == (SMALL.width, 8, 2, 2)
+
+
+def test_an_unknown_image_stem_is_a_clear_error() -> None:
+    with pytest.raises(ValueError, match="image_stem='resnet' is unknown; use one of patch, conv"):
+        ModelConfig(image_stem="resnet")  # type: ignore[arg-type]
