@@ -1,12 +1,13 @@
 """How well a trained policy fits each action dimension, before and after the first grasp.
 
-Usage: python experiments/table2/action_fit.py CKPT DATASET [--split val|train]
+Usage: python experiments/table2/action_fit.py CKPT DATASET [--split val|train] [--by SLOT]
 
 Prints R^2 (1 - mean squared error / variance, in the normalised action units the model is
 trained on) for each of the 7 action dimensions (dx, dy, dz, rx, ry, rz, gripper) on the
 run's validation demos (or on 30 of its training demos), over all steps, over the steps
 before the demo's first close ("approach") and over the rest. For a chunked CTRL, the first
-step of each chunk is scored. R^2 near 1 on the training demos too means the model fits
+step of each chunk is scored. `--by SLOT` adds the approach rows for each value of an
+instruction slot (Sort: `--by object`). R^2 near 1 on the training demos too means the model fits
 that dimension; low on both means it does not (it underfits), not that it overfits.
 """
 
@@ -43,6 +44,7 @@ def main() -> None:
     parser.add_argument("checkpoint")
     parser.add_argument("dataset")
     parser.add_argument("--split", choices=("val", "train"), default="val")
+    parser.add_argument("--by", metavar="SLOT", help="also score the approach per slot value")
     args = parser.parse_args()
     torch.set_num_threads(1)
     try:
@@ -57,8 +59,12 @@ def main() -> None:
         predictions.append(output.predictions[output_name].numpy()[:, :WIDTH])
         labels.append(batch.labels[output_name].numpy().reshape(rows, -1)[:, :WIDTH])
     prediction, label = np.concatenate(predictions), np.concatenate(labels)
-    approach = []
+    approach, groups = [], []
     for record in records:
+        if args.by is not None and args.by not in record.slots:
+            known = ", ".join(sorted(record.slots)) or "none"
+            raise SystemExit(f"error: `{record.name}` has no slot `{args.by}` (its slots: {known})")
+        groups += [record.slots.get(args.by, "")] * len(record.actions)
         closed = np.flatnonzero(record.actions[:, 6] > 0)
         first = closed[0] if closed.size else len(record.actions)
         approach.append(np.arange(len(record.actions)) < first)
@@ -66,7 +72,10 @@ def main() -> None:
     print(f"{args.checkpoint} on {len(records)} {args.split} demos of {args.dataset}")
     print("| steps | n | " + " | ".join(NAMES) + " |")
     print("|---" * (WIDTH + 2) + "|")
-    for name, mask in (("all", np.ones_like(before)), ("approach", before), ("after", ~before)):
+    rows = [("all", np.ones_like(before)), ("approach", before), ("after", ~before)]
+    group = np.array(groups)
+    rows += [(f"approach, {value}", before & (group == value)) for value in sorted(set(groups))]
+    for name, mask in rows if args.by else rows[:3]:
         scores = r_squared(prediction[mask], label[mask])
         print(f"| {name} | {mask.sum()} | " + " | ".join(f"{s:.2f}" for s in scores) + " |")
 
