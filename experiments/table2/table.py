@@ -28,12 +28,14 @@ MAIN_DATA = {
     "sort": "-recollected",
     "sort_dist": "-recollected",
 }
-DEMO_SUFFIXES = ("-100demos", "-300demos", "-recollected")
+DEMO_SUFFIXES = ("-100demos", "-300demos", "-recollected", "-300demos-homeyaw")
 # How a row on another collection of as many demos as the main rows is told apart.
 SAME_SIZE = {
     "": "first collection",
     "-recollected": "second collection",
 }
+# Collections whose expert differs from the first one's, and how.
+EXPERTS = {"-300demos-homeyaw": "expert turns only to a narrow side"}
 # Variants (same steps as the main runs unless they say so), in the order they are listed.
 VARIANTS = {
     "": "",
@@ -49,6 +51,7 @@ VARIANTS = {
     "-6k-chunk10": "6,000 steps, action chunks of 10",
     "-6k-chunk10-seed1": "6,000 steps, action chunks of 10, training seed 1",
     "-12k-chunk10": "12,000 steps, action chunks of 10",
+    "-6k-chunk10-conv": "6,000 steps, action chunks of 10, conv image stem (conv_stem.toml)",
 }
 
 
@@ -128,6 +131,7 @@ def main() -> None:
                 details = [f"{demos} demos, {SAME_SIZE.get(data, data.lstrip('-'))}"]
             else:
                 details = []
+            details += [EXPERTS[data]] if data in EXPERTS else []
             details += [VARIANTS[variant]] if variant else []
             label = ", ".join([name, *details])
             row = _row(task, run, label, PAPER[name][task], demos)

@@ -57,3 +57,41 @@ def test_robomimic_layout_and_labels(datasets, task):
             demo["labels/eef_pos"][:], demo["obs/robot0_eef_pos"][:], atol=1e-4
         )
         assert demo["labels/eef_visible"][0]
+
+
+def _turn_after_rotating(task_env, expert, angle: float) -> float:
+    """The expert's grasp yaw, less the home yaw, once its object is turned `angle` further."""
+    from scipy.spatial.transform import Rotation
+
+    sim = task_env.env.sim
+    address = sim.model.get_joint_qpos_addr(expert.obj.joints[0])[0]
+    w, x, y, z = sim.data.qpos[address + 3 : address + 7]
+    turned = Rotation.from_euler("z", angle) * Rotation.from_quat([x, y, z, w])
+    x, y, z, w = turned.as_quat()
+    sim.data.qpos[address + 3 : address + 7] = [w, x, y, z]
+    sim.forward()
+    return expert.grasp_yaw() - expert.home_yaw
+
+
+def test_the_sort_expert_turns_only_to_a_narrow_side():
+    from automa_robot.experts import make_expert
+    from automa_robot.tasks import TaskEnv
+
+    task_env = TaskEnv("sort", image_size=IMAGE)
+    turns: dict[str, list[float]] = {}
+    for seed in range(40):
+        name = task_env.reset(seed).slots["object"]
+        if name not in turns:
+            expert = make_expert(task_env)
+            turns[name] = [_turn_after_rotating(task_env, expert, a) for a in (0.0, 0.3, 0.3)]
+        if len(turns) == 4:
+            break
+    assert sorted(turns) == ["bread", "can", "cereal", "milk"]
+    # Round or near-square footprints: the home yaw, however the object lies.
+    for name in ("bread", "can", "milk"):
+        assert turns[name] == [0.0, 0.0, 0.0], name
+    # The cereal box: the hand follows the box's narrow side as it turns (modulo a half turn).
+    first, second, third = turns["cereal"]
+    for before, after in ((first, second), (second, third)):
+        step = (after - before + np.pi / 2) % np.pi - np.pi / 2
+        assert abs(step - 0.3) < 1e-6
