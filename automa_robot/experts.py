@@ -160,7 +160,6 @@ class CubeExpert(WaypointExpert):
 
 SAFE_Z = 1.06  # travel height: above the tallest object standing in a bin
 REACH = 0.80  # a goal farther than this from the base is pulled in
-ELONGATED = 1.5  # a footprint this much longer than wide has a narrow side to close across
 
 
 class SortExpert(WaypointExpert):
@@ -180,16 +179,10 @@ class SortExpert(WaypointExpert):
         self.extents = np.array(model.geom_aabb[self.geom_id][3:])
 
     def grasp_yaw(self) -> float:
-        """Close across the object's narrow horizontal side, the yaw nearest home; keep the home
-        yaw when the footprint has no clearly narrow side."""
-        ex, ey, _ = self.extents
-        # A can's or a square carton's turn would follow a rotation the camera cannot see
-        # (a cylinder, a square repeating every quarter turn), and any yaw grasps them, so
-        # turning there would only teach the policy noise.
-        if max(ex, ey) < ELONGATED * min(ex, ey):
-            return self.home_yaw
+        """Close across the object's narrow horizontal side, the yaw nearest home."""
         # The mesh geoms are rotated inside their bodies, so read the geom's own frame.
         rot = np.array(self.env.sim.data.geom_xmat[self.geom_id]).reshape(3, 3)
+        ex, ey, _ = self.extents
         narrow_axis = rot[:, 0] if ex <= ey else rot[:, 1]
         yaw = np.arctan2(narrow_axis[1], narrow_axis[0])
         return self.home_yaw + wrap_half(yaw - self.home_yaw)

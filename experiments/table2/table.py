@@ -35,7 +35,7 @@ SAME_SIZE = {
     "-recollected": "second collection",
 }
 # Collections whose expert differs from the first one's, and how.
-EXPERTS = {"-300demos-homeyaw": "expert turns only to a narrow side"}
+EXPERTS = {"-300demos-homeyaw": "expert turns only to a narrow side (94a7d29)"}
 # Variants (same steps as the main runs unless they say so), in the order they are listed.
 VARIANTS = {
     "": "",
