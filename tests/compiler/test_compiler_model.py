@@ -262,14 +262,19 @@ def test_bad_inputs_get_clear_errors() -> None:
         model({**inputs, "Image": torch.rand(3, 3, 64, 64)})
 
 
+def _lift_plan_with_image(size: int, patch: int):
+    """The plan of lift.hier with its image input at another size and patch."""
+    text = LIBRARY_LIFT.read_text().replace("image(128, patch=16)", f"image({size}, patch={patch})")
+    hierarchy = analyse_text(text).hierarchy
+    assert hierarchy is not None
+    return lower(hierarchy)
+
+
 @pytest.mark.parametrize(
     ("size", "patch"), [(128, 16), (128, 8), (96, 12), (24, 6), (24, 3), (8, 1)]
 )
 def test_conv_stem_makes_one_token_per_patch(size: int, patch: int) -> None:
-    text = LIBRARY_LIFT.read_text().replace("image(128, patch=16)", f"image({size}, patch={patch})")
-    hierarchy = analyse_text(text).hierarchy
-    assert hierarchy is not None
-    plan = lower(hierarchy)
+    plan = _lift_plan_with_image(size, patch)
     config = ModelConfig(**{**SMALL.to_dict(), "image_stem": "conv"})
     encoder = build_model(plan, config).inputs["Image"]
     tokens, valid = encoder.encode(torch.rand(2, 3, size, size))
@@ -288,10 +293,7 @@ def test_conv_stem_makes_one_token_per_patch(size: int, patch: int) -> None:
 def test_conv_stem_sees_an_objects_outline_that_the_patch_stem_cannot() -> None:
     # An object's outline crosses patch borders: the conv stem's 3x3 stages let a patch's
     # token read pixels just past its border, which the patch stem (a map per patch) cannot.
-    text = LIBRARY_LIFT.read_text().replace("image(128, patch=16)", "image(16, patch=4)")
-    hierarchy = analyse_text(text).hierarchy
-    assert hierarchy is not None
-    plan = lower(hierarchy)
+    plan = _lift_plan_with_image(16, 4)
     image = torch.zeros(1, 3, 16, 16)
     image[..., 5, 5] = 1.0  # a bright pixel inside patch (1, 1), next to patch (1, 2)'s border
     for stem, reaches_neighbour in (("patch", False), ("conv", True)):
