@@ -32,6 +32,7 @@ import numpy as np
 
 from automa_robot.chunks import ChunkEnsemble
 from automa_robot.policy_data import EEF_POSE_KEY, canonical_pose, z_parameters
+from automa_robot.stages import StageTracker, stage_counts
 
 # Evaluation seeds come from this stream; training demos use `collect`'s streams.
 EVAL_STREAM = 7_000_001
@@ -190,14 +191,23 @@ class Policy:
         return block.reshape(rows, columns).numpy()
 
 
+def _grip_site(task_env: Any) -> int:
+    robot = task_env.env.robots[0]
+    return int(robot.eef_site_id[robot.arms[0]])
+
+
+def grip_position(task_env: Any) -> np.ndarray:
+    """World position (3,) of the hand's grip site, between the fingers."""
+    return np.array(task_env.env.sim.data.site_xpos[_grip_site(task_env)])
+
+
 def eef_pose(task_env: Any, obs: dict[str, Any]) -> np.ndarray:
     """The 7-wide pose `collect` records as obs/robot0_eef_pose: site position, site
     rotation as axis-angle, finger opening (automa_robot.episode._Recorder.observe)."""
     from scipy.spatial.transform import Rotation
 
     env = task_env.env
-    robot = env.robots[0]
-    site = robot.eef_site_id[robot.arms[0]]
+    site = _grip_site(task_env)
     position = np.array(env.sim.data.site_xpos[site])
     rotation = Rotation.from_matrix(np.array(env.sim.data.site_xmat[site]).reshape(3, 3))
     opening = float(np.abs(obs["robot0_gripper_qpos"]).sum())
@@ -290,6 +300,10 @@ class Trial:
     policy_ms: float  # mean per control step
     video: str | None = None
     policy_id: str | None = None  # the checkpoint file's sha256 prefix: which policy ran it
+    # How far it got (automa_robot.stages); None in logs written before stages were scored.
+    stage: str | None = None
+    closest_cm: float | None = None  # the hand's nearest approach to the named object
+    lift_cm: float | None = None  # the named object's greatest height above its start
 
 
 @dataclass
@@ -313,6 +327,7 @@ class EvalReport:
     videos: list[str] = field(default_factory=list)
     action_horizon: int = 1  # steps per predicted chunk; above 1 the chunks are ensembled
     resumed: int = 0  # trials taken from an earlier run's log (`--resume`), not rerun
+    stages: dict[str, int] = field(default_factory=dict)  # trials that got as far as each
 
     def as_json(self) -> dict[str, Any]:
         """JSON-ready."""
@@ -439,6 +454,8 @@ def run_trial(
         policy.act(task_env.last_obs, episode.instruction, task_env, attention=True)
         _worker["warm"] = True
     policy.reset()
+    # object_points()[0] is the object the instruction names, in every task.
+    tracker = StageTracker(task_env.object_points()[0])
     limit = max_steps or task_env.spec.max_steps
     image_key = f"{task_env.camera}_image"
     frames: list[np.ndarray] = []
@@ -460,8 +477,9 @@ def run_trial(
                 )
             )
         task_env.step(action)
-        if task_env.success():
-            success = True
+        success = task_env.success()
+        tracker.observe(grip_position(task_env), task_env.object_points()[0], success)
+        if success:
             break
     if video_dir is not None and image_key in task_env.last_obs:
         last = draw_attention(
@@ -486,6 +504,9 @@ def run_trial(
         float(np.mean(timings)),
         video,
         _worker.get("policy_id"),
+        tracker.stage,
+        round(tracker.closest_m * 100.0, 2),
+        round(tracker.highest_lift_m * 100.0, 2),
     )
     return trial, frames
 
@@ -619,5 +640,6 @@ def evaluate_policy(
         videos=[t.video for t in results if t.video],
         action_horizon=policy.horizon,
         resumed=len(earlier),
+        stages=stage_counts([t.stage for t in results]),
     )
     return report, results, first_frames

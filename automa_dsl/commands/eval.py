@@ -57,6 +57,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Evaluate and report."""
     from automa_robot.rollout import Policy, PolicyError, TrialLogError, evaluate_policy
+    from automa_robot.stages import STAGES
     from automa_robot.tasks import TASKS
 
     for flag, value in (
@@ -146,6 +147,14 @@ def run(args: argparse.Namespace) -> int:
             f"(p95 {report.policy_ms_p95:.1f}); {report.kind} policy, no LLM/VLM at run time"
             + (f"; {report.resumed} trials kept from the log" if report.resumed else "")
         )
+        stages = report.stages
+        if stages.get("scored"):
+            print(
+                "how far the trials got: "
+                + ", ".join(f"{name} {stages[name]}" for name in STAGES)
+                + f" of {stages['scored']}"
+                + (f" scored ({report.trials} in all)" if stages["scored"] < report.trials else "")
+            )
         print(
             f"wrote {log} and {summary_path}" + (f"; videos in {args.video}" if args.video else "")
         )

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from automa_robot.stages import STAGES
 from tests.train.conftest import automa, train_lift
 
 
@@ -61,6 +62,40 @@ def test_extending_keeps_the_logged_trials(
     assert [json.loads(line)["seed"] for line in _lines(fresh)] == [
         json.loads(line)["seed"] for line in lines
     ]
+
+
+def test_trials_logged_without_stages_are_kept_and_counted_apart(
+    checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    log = tmp_path / "eval.jsonl"
+    assert _eval(checkpoint, log, 1) == 0
+    capsys.readouterr()
+    scored = json.loads(_lines(log)[0])
+    assert scored["stage"] in ("none", *STAGES)
+    # A log written before trials were scored by stage has no such fields.
+    unscored = {k: v for k, v in scored.items() if k not in ("stage", "closest_cm", "lift_cm")}
+    log.write_text(json.dumps(unscored) + "\n")
+
+    assert (
+        automa(
+            "eval",
+            str(checkpoint),
+            "--trials",
+            "2",
+            "--max-steps",
+            "2",
+            "--log",
+            str(log),
+            "--quiet",
+            "--resume",
+        )
+        == 0
+    )
+    out = capsys.readouterr().out
+    assert "of 1 scored (2 in all)" in out
+    summary = json.loads(log.with_suffix(".json").read_text())
+    assert summary["resumed"] == 1 and summary["stages"]["scored"] == 1
+    assert json.loads(_lines(log)[0])["stage"] is None
 
 
 def test_a_cut_off_last_line_runs_again(

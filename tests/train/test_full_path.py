@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from automa_robot.stages import STAGES
 from tests.train.conftest import LIFT, TINY, automa, train_lift
 
 
@@ -90,6 +91,8 @@ def test_eval_writes_trials_and_a_video(trained: Path, capsys: pytest.CaptureFix
     assert report["policy_ms_per_step"] > 0
     trial = json.loads((trained / "eval_lift.jsonl").read_text().splitlines()[0])
     assert trial["steps"] <= 3 and trial["seed"] not in _demo_seeds(trained)
+    assert trial["stage"] in ("none", *STAGES) and trial["closest_cm"] > 0
+    assert report["stages"]["scored"] == 1
     gif = Image.open(report["videos"][0])
     assert gif.n_frames >= 3 and gif.size[0] == 64 * 3
 

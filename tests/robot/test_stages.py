@@ -1,0 +1,95 @@
+"""How far a trial got: the stage tracker on made-up poses and on the real simulator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from automa_robot.stages import LIFT_M, REACH_M, STAGES, StageTracker, stage_counts
+
+START = np.array([0.0, 0.0, 0.82])
+
+
+def test_stages_follow_the_furthest_step() -> None:
+    tracker = StageTracker(START)
+    tracker.observe(START + [0.0, 0.0, 0.20], START)
+    assert tracker.stage == "none"
+    tracker.observe(START + [0.0, 0.0, REACH_M * 0.5], START)
+    assert tracker.stage == "reached"
+    # Going away again does not undo a stage.
+    tracker.observe(START + [0.0, 0.0, 0.20], START)
+    assert tracker.stage == "reached"
+    tracker.observe(START + [0.0, 0.0, LIFT_M * 2], START + [0.0, 0.0, LIFT_M * 2])
+    assert tracker.stage == "lifted"
+    # Dropped back onto the table: it was lifted all the same.
+    tracker.observe(START + [0.0, 0.0, 0.05], START)
+    assert tracker.stage == "lifted"
+    assert tracker.highest_lift_m == pytest.approx(LIFT_M * 2)
+    tracker.observe(START, START, success=True)
+    assert tracker.stage == "success" and tracker.closest_m == pytest.approx(0.0)
+
+
+def test_a_push_along_the_table_is_not_a_lift() -> None:
+    tracker = StageTracker(START)
+    tracker.observe(START + [0.05, 0.0, 0.0], START + [0.10, 0.0, 0.005])
+    assert tracker.stage == "none"
+
+
+def test_counts_are_cumulative_and_skip_unscored_trials() -> None:
+    counts = stage_counts(["success", "lifted", "reached", "none", None, "success"])
+    assert counts == {"scored": 5, "reached": 4, "lifted": 3, "success": 2}
+    assert stage_counts([None]) == {"scored": 0, **dict.fromkeys(STAGES, 0)}
+
+
+def _track(task: str, seed: int, steps_after_lift: int | None) -> StageTracker:
+    """Run the task's expert on ``seed`` with a tracker, stopping as told."""
+    from automa_robot.experts import make_expert
+    from automa_robot.rollout import grip_position
+    from automa_robot.tasks import TaskEnv
+
+    task_env = TaskEnv(task, image_size=64)
+    try:
+        task_env.reset(seed)
+        tracker = StageTracker(task_env.object_points()[0])
+        lifted_at = None
+        for step, action in enumerate(make_expert(task_env).actions()):
+            task_env.step(action)
+            success = task_env.success()
+            tracker.observe(grip_position(task_env), task_env.object_points()[0], success)
+            if success:
+                break
+            if lifted_at is None and tracker.highest_lift_m >= LIFT_M:
+                lifted_at = step
+            if lifted_at is not None and steps_after_lift is not None:
+                if step - lifted_at >= steps_after_lift:
+                    break
+        return tracker
+    finally:
+        task_env.close()
+
+
+def test_the_expert_gets_through_every_stage_on_the_simulator() -> None:
+    tracker = _track("stack", seed=3, steps_after_lift=None)
+    assert tracker.stage == "success"
+    assert tracker.closest_m <= REACH_M and tracker.highest_lift_m >= LIFT_M
+
+
+def test_an_expert_stopped_after_the_lift_is_lifted_not_done() -> None:
+    tracker = _track("stack", seed=3, steps_after_lift=0)
+    assert tracker.stage == "lifted"
+
+
+def test_a_hand_that_never_moves_reaches_nothing() -> None:
+    from automa_robot.rollout import grip_position
+    from automa_robot.tasks import TaskEnv
+
+    task_env = TaskEnv("sort", image_size=64)
+    try:
+        task_env.reset(5)
+        tracker = StageTracker(task_env.object_points()[0])
+        for _ in range(10):
+            task_env.step(np.zeros(task_env.env.action_spec[0].shape))
+            tracker.observe(grip_position(task_env), task_env.object_points()[0])
+    finally:
+        task_env.close()
+    assert tracker.stage == "none" and tracker.closest_m > REACH_M
