@@ -304,6 +304,7 @@ class Trial:
     stage: str | None = None
     closest_cm: float | None = None  # the hand's nearest approach to the named object
     lift_cm: float | None = None  # the named object's greatest height above its start
+    goal_cm: float | None = None  # nearest it came to its goal while lifted, seen from above
 
 
 @dataclass
@@ -455,7 +456,7 @@ def run_trial(
         _worker["warm"] = True
     policy.reset()
     # object_points()[0] is the object the instruction names, in every task.
-    tracker = StageTracker(task_env.object_points()[0])
+    tracker = StageTracker(task_env.object_points()[0], task_env.goal_point() is not None)
     limit = max_steps or task_env.spec.max_steps
     image_key = f"{task_env.camera}_image"
     frames: list[np.ndarray] = []
@@ -478,7 +479,9 @@ def run_trial(
             )
         task_env.step(action)
         success = task_env.success()
-        tracker.observe(grip_position(task_env), task_env.object_points()[0], success)
+        tracker.observe(
+            grip_position(task_env), task_env.object_points()[0], task_env.goal_point(), success
+        )
         if success:
             break
     if video_dir is not None and image_key in task_env.last_obs:
@@ -507,6 +510,7 @@ def run_trial(
         tracker.stage,
         round(tracker.closest_m * 100.0, 2),
         round(tracker.highest_lift_m * 100.0, 2),
+        round(tracker.nearest_goal_m * 100.0, 2) if math.isfinite(tracker.nearest_goal_m) else None,
     )
     return trial, frames
 
@@ -640,6 +644,6 @@ def evaluate_policy(
         videos=[t.video for t in results if t.video],
         action_horizon=policy.horizon,
         resumed=len(earlier),
-        stages=stage_counts([t.stage for t in results]),
+        stages=stage_counts([t.stage for t in results], bool(task_spec(task).goal)),
     )
     return report, results, first_frames

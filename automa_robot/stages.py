@@ -1,11 +1,14 @@
 """How far a trial got: the task's stages, scored from the simulator during a rollout.
 
 A success rate says how many trials failed, not where. Every automa task moves one named
-object (Lift's cube, Stack's top cube, Sort's object), so three stages apply to all of
-them: the hand *reached* that object, the object was *lifted* off the table, and the task
+object (Lift's cube, Stack's top cube, Sort's object), so these stages apply to all of
+them: the hand *reached* that object, the object was *lifted* off the table, it was
+*carried* over its goal (Stack's bottom cube, Sort's bin compartment), and the task
 *succeeded*. A trial that never reached the object failed in the approach (a localiser on
 the wrong object, a hand that hovers); one that reached it but never lifted it missed the
-grasp; one that lifted it and failed dropped or misplaced it.
+grasp; one that lifted it but never carried it over its goal went the wrong way or dropped
+it on the way; one that carried it there failed to set it down. Lift has no goal: being
+lifted is its success, so it has no `carried` stage.
 """
 
 from __future__ import annotations
@@ -19,7 +22,10 @@ import numpy as np
 REACH_M = 0.04
 # The object's centre this far above where it lay at the start: it is off the table.
 LIFT_M = 0.03
-STAGES = ("reached", "lifted", "success")
+# A lifted object's centre this near its goal's, seen from above: it is over the goal. A
+# stacked cube must be centred within the 2.5 cm half size of the one below it.
+OVER_GOAL_M = 0.04
+STAGES = ("reached", "lifted", "carried", "success")
 
 
 @dataclass
@@ -27,15 +33,28 @@ class StageTracker:
     """The stages one trial has reached so far, from the hand and the named object's poses."""
 
     start: np.ndarray  # the named object's centre (3,) when the trial began
+    has_goal: bool = True  # False for Lift, where being lifted is the task
     closest_m: float = float("inf")
     highest_lift_m: float = 0.0
+    nearest_goal_m: float = float("inf")  # while lifted, seen from above
     succeeded: bool = False
 
-    def observe(self, hand: np.ndarray, target: np.ndarray, success: bool = False) -> None:
-        """Take one step's hand grip site (3,), object centre (3,) and success check."""
-        distance = float(np.linalg.norm(np.asarray(hand[:3]) - np.asarray(target[:3])))
+    def observe(
+        self,
+        hand: np.ndarray,
+        target: np.ndarray,
+        goal: np.ndarray | None = None,
+        success: bool = False,
+    ) -> None:
+        """Take one step's hand grip site (3,), object centre (3,), goal (3,) and success."""
+        target = np.asarray(target, dtype=np.float64)
+        distance = float(np.linalg.norm(np.asarray(hand[:3]) - target[:3]))
         self.closest_m = min(self.closest_m, distance)
-        self.highest_lift_m = max(self.highest_lift_m, float(target[2] - self.start[2]))
+        lift = float(target[2] - self.start[2])
+        self.highest_lift_m = max(self.highest_lift_m, lift)
+        if goal is not None and lift >= LIFT_M:
+            offset = float(np.linalg.norm(target[:2] - np.asarray(goal[:2], dtype=np.float64)))
+            self.nearest_goal_m = min(self.nearest_goal_m, offset)
         self.succeeded = self.succeeded or success
 
     @property
@@ -43,6 +62,8 @@ class StageTracker:
         """The furthest stage reached: `none`, or one of ``STAGES``."""
         if self.succeeded:
             return "success"
+        if self.has_goal and self.nearest_goal_m <= OVER_GOAL_M:
+            return "carried"
         if self.highest_lift_m >= LIFT_M:
             return "lifted"
         if self.closest_m <= REACH_M:
@@ -50,14 +71,16 @@ class StageTracker:
         return "none"
 
 
-def stage_counts(stages: list[str | None]) -> dict[str, int]:
+def stage_counts(stages: list[str | None], has_goal: bool = True) -> dict[str, int]:
     """Trials that got at least as far as each stage (a success also reached and lifted).
 
     Trials logged without a stage (by an evaluation that did not score them) are left out;
-    ``"scored"`` says how many were counted.
+    ``"scored"`` says how many were counted. Without a goal there is no `carried` count.
     """
     scored = [stage for stage in stages if stage is not None]
     counts = {"scored": len(scored)}
     for index, name in enumerate(STAGES):
+        if name == "carried" and not has_goal:
+            continue
         counts[name] = sum(stage in STAGES[index:] for stage in scored)
     return counts

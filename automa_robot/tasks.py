@@ -28,6 +28,7 @@ class TaskSpec:
     paper_demos: int
     paper_steps: int
     max_steps: int
+    goal: str = ""  # where the named object must go; empty where lifting it is the task
 
 
 TASKS: dict[str, TaskSpec] = {
@@ -53,6 +54,7 @@ TASKS: dict[str, TaskSpec] = {
             300,
             88,
             300,
+            goal="the bottom cube",
         ),
         TaskSpec(
             "stack_dist",
@@ -63,6 +65,7 @@ TASKS: dict[str, TaskSpec] = {
             1800,
             97,
             300,
+            goal="the bottom cube",
         ),
         TaskSpec(
             "sort",
@@ -74,6 +77,7 @@ TASKS: dict[str, TaskSpec] = {
             300,
             221,
             500,
+            goal="its bin-2 compartment",
         ),
         TaskSpec(
             "sort_dist",
@@ -84,6 +88,7 @@ TASKS: dict[str, TaskSpec] = {
             1800,
             193,
             500,
+            goal="its bin-2 compartment",
         ),
     )
 }
@@ -166,6 +171,14 @@ class TaskEnv:
         """World positions (K, 3) of the episode's labelled objects, in ``object_names`` order."""
         assert self.episode is not None, "reset first"
         return np.stack([self._point(name) for name in self.episode.object_names])
+
+    def goal_point(self) -> np.ndarray | None:
+        """Where the named object must go (Stack's bottom cube, Sort's bin); None for Lift."""
+        if not self.spec.goal:
+            return None
+        if self.spec.name.startswith("sort"):
+            return self.env.target_bin_pos()
+        return self._point(self._episode().object_names[1])
 
     def object_root_bodies(self) -> list[int | None]:
         """Body id of each labelled object (bin 2's body for the target compartment)."""

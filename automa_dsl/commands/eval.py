@@ -151,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
         if stages.get("scored"):
             print(
                 "how far the trials got: "
-                + ", ".join(f"{name} {stages[name]}" for name in STAGES)
+                + ", ".join(f"{name} {stages[name]}" for name in STAGES if name in stages)
                 + f" of {stages['scored']}"
                 + (f" scored ({report.trials} in all)" if stages["scored"] < report.trials else "")
             )

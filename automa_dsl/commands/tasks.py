@@ -29,4 +29,6 @@ def run(args: argparse.Namespace) -> int:
             f"~{spec.paper_steps} steps"
         )
         print(f"{'':<11} success: {spec.success}")
+        if spec.goal:
+            print(f"{'':<11} goal: {spec.goal}")
     return 0

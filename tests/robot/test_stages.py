@@ -5,9 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from automa_robot.stages import LIFT_M, REACH_M, STAGES, StageTracker, stage_counts
+from automa_robot.stages import LIFT_M, OVER_GOAL_M, REACH_M, STAGES, StageTracker, stage_counts
 
 START = np.array([0.0, 0.0, 0.82])
+GOAL = START + [0.20, 0.0, 0.0]
+UP = np.array([0.0, 0.0, LIFT_M * 2])
 
 
 def test_stages_follow_the_furthest_step() -> None:
@@ -19,14 +21,26 @@ def test_stages_follow_the_furthest_step() -> None:
     # Going away again does not undo a stage.
     tracker.observe(START + [0.0, 0.0, 0.20], START)
     assert tracker.stage == "reached"
-    tracker.observe(START + [0.0, 0.0, LIFT_M * 2], START + [0.0, 0.0, LIFT_M * 2])
+    tracker.observe(START + UP, START + UP, GOAL)
     assert tracker.stage == "lifted"
     # Dropped back onto the table: it was lifted all the same.
-    tracker.observe(START + [0.0, 0.0, 0.05], START)
+    tracker.observe(START + [0.0, 0.0, 0.05], START, GOAL)
     assert tracker.stage == "lifted"
     assert tracker.highest_lift_m == pytest.approx(LIFT_M * 2)
-    tracker.observe(START, START, success=True)
+    # Over the goal on the table does not count: only a lifted object is carried.
+    tracker.observe(GOAL + [0.0, 0.0, 0.05], GOAL, GOAL)
+    assert tracker.stage == "lifted"
+    tracker.observe(GOAL + UP, GOAL + UP + [OVER_GOAL_M * 0.5, 0, 0], GOAL)
+    assert tracker.stage == "carried"
+    assert tracker.nearest_goal_m == pytest.approx(OVER_GOAL_M * 0.5)
+    tracker.observe(GOAL, GOAL + UP, GOAL, success=True)
     assert tracker.stage == "success" and tracker.closest_m == pytest.approx(0.0)
+
+
+def test_without_a_goal_a_lift_is_as_far_as_a_failure_gets() -> None:
+    tracker = StageTracker(START, has_goal=False)
+    tracker.observe(START + UP, START + UP, None)
+    assert tracker.stage == "lifted"
 
 
 def test_a_push_along_the_table_is_not_a_lift() -> None:
@@ -37,8 +51,10 @@ def test_a_push_along_the_table_is_not_a_lift() -> None:
 
 def test_counts_are_cumulative_and_skip_unscored_trials() -> None:
     counts = stage_counts(["success", "lifted", "reached", "none", None, "success"])
-    assert counts == {"scored": 5, "reached": 4, "lifted": 3, "success": 2}
+    assert counts == {"scored": 5, "reached": 4, "lifted": 3, "carried": 2, "success": 2}
     assert stage_counts([None]) == {"scored": 0, **dict.fromkeys(STAGES, 0)}
+    lift = stage_counts(["success", "lifted", "none"], has_goal=False)
+    assert lift == {"scored": 3, "reached": 2, "lifted": 2, "success": 1}
 
 
 def _track(task: str, seed: int, steps_after_lift: int | None) -> StageTracker:
@@ -55,7 +71,8 @@ def _track(task: str, seed: int, steps_after_lift: int | None) -> StageTracker:
         for step, action in enumerate(make_expert(task_env).actions()):
             task_env.step(action)
             success = task_env.success()
-            tracker.observe(grip_position(task_env), task_env.object_points()[0], success)
+            target = task_env.object_points()[0]
+            tracker.observe(grip_position(task_env), target, task_env.goal_point(), success)
             if success:
                 break
             if lifted_at is None and tracker.highest_lift_m >= LIFT_M:
@@ -72,11 +89,32 @@ def test_the_expert_gets_through_every_stage_on_the_simulator() -> None:
     tracker = _track("stack", seed=3, steps_after_lift=None)
     assert tracker.stage == "success"
     assert tracker.closest_m <= REACH_M and tracker.highest_lift_m >= LIFT_M
+    assert tracker.nearest_goal_m <= OVER_GOAL_M
 
 
 def test_an_expert_stopped_after_the_lift_is_lifted_not_done() -> None:
     tracker = _track("stack", seed=3, steps_after_lift=0)
     assert tracker.stage == "lifted"
+    # Stack's goal is the bottom cube, which is where it was carried to.
+    assert tracker.nearest_goal_m > OVER_GOAL_M
+
+
+@pytest.mark.parametrize("task", ["sort", "sort_dist"])
+def test_the_sort_expert_carries_its_object_over_the_goal(task: str) -> None:
+    # The goal is the named object's own compartment, with or without distractors.
+    tracker = _track(task, seed=4, steps_after_lift=None)
+    assert tracker.stage == "success" and tracker.nearest_goal_m <= OVER_GOAL_M
+
+
+def test_lift_has_no_goal() -> None:
+    from automa_robot.tasks import TaskEnv
+
+    task_env = TaskEnv("lift", image_size=64)
+    try:
+        task_env.reset(5)
+        assert task_env.goal_point() is None
+    finally:
+        task_env.close()
 
 
 def test_a_hand_that_never_moves_reaches_nothing() -> None:
@@ -89,7 +127,8 @@ def test_a_hand_that_never_moves_reaches_nothing() -> None:
         tracker = StageTracker(task_env.object_points()[0])
         for _ in range(10):
             task_env.step(np.zeros(task_env.env.action_spec[0].shape))
-            tracker.observe(grip_position(task_env), task_env.object_points()[0])
+            target = task_env.object_points()[0]
+            tracker.observe(grip_position(task_env), target, task_env.goal_point())
     finally:
         task_env.close()
     assert tracker.stage == "none" and tracker.closest_m > REACH_M

@@ -93,6 +93,8 @@ def test_eval_writes_trials_and_a_video(trained: Path, capsys: pytest.CaptureFix
     assert trial["steps"] <= 3 and trial["seed"] not in _demo_seeds(trained)
     assert trial["stage"] in ("none", *STAGES) and trial["closest_cm"] > 0
     assert report["stages"]["scored"] == 1
+    # Lifting the cube is Lift's task: it has no goal to carry it to.
+    assert trial["goal_cm"] is None and "carried" not in report["stages"]
     gif = Image.open(report["videos"][0])
     assert gif.n_frames >= 3 and gif.size[0] == 64 * 3
 
