@@ -4,12 +4,14 @@ A run is named `<task>_<method>[-<variant>][-<dataset>]` in the logs (eval_, tra
 config_ files): `eval_stack_image-bc-300demos.json`. The dataset suffix names its collection,
 `collect_<task>[-<dataset>].json`, which gives the demo count. The main rows are the three
 methods on each task's main dataset (`MAIN_DATA`); every other run follows as a labelled
-variant.
+variant. With `--stages` it prints how far each run's trials got instead (the runs whose
+evaluation logs score stages).
 """
 
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 LOGS = Path(__file__).resolve().parent / "logs"
@@ -28,7 +30,7 @@ MAIN_DATA = {
     "sort": "-recollected",
     "sort_dist": "-recollected",
 }
-DEMO_SUFFIXES = ("-100demos", "-300demos", "-recollected", "-300demos-homeyaw")
+DEMO_SUFFIXES = ("-100demos", "-300demos", "-900demos", "-recollected", "-300demos-homeyaw")
 # How a row on another collection of as many demos as the main rows is told apart.
 SAME_SIZE = {
     "": "first collection",
@@ -112,19 +114,13 @@ def _runs(task: str) -> list[tuple[str, str, str, str]]:
     return found
 
 
-def main() -> None:
-    rows = [
-        "| method | task | ours: success (95% Wilson) | trials | paper | demos | steps | "
-        "train wall time (2 cores) | image | policy ms/step |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    variants = []
+def _labelled_runs() -> list[tuple[str, str, str, str, int | None, bool]]:
+    """Every evaluated run as (task, run, method, label, demos, is_main), in listing order."""
+    found = []
     for task in TASKS:
         main_demos = _demos(task, MAIN_DATA[task])
         for run, method, variant, data in _runs(task):
-            name = METHODS[method]
             demos = _demos(task, data)
-            is_main = variant == "" and data == MAIN_DATA[task]
             if demos != main_demos:
                 details = [f"{demos} demos"]
             elif data != MAIN_DATA[task]:
@@ -133,11 +129,48 @@ def main() -> None:
                 details = []
             details += [EXPERTS[data]] if data in EXPERTS else []
             details += [VARIANTS[variant]] if variant else []
-            label = ", ".join([name, *details])
-            row = _row(task, run, label, PAPER[name][task], demos)
-            if row is not None:
-                (rows if is_main else variants).append(row)
-    print("\n".join(rows + variants))
+            label = ", ".join([METHODS[method], *details])
+            is_main = variant == "" and data == MAIN_DATA[task]
+            found.append((task, run, METHODS[method], label, demos, is_main))
+    return found
+
+
+def results_table() -> str:
+    """Table II: every run's success rate beside the paper's, main rows first."""
+    rows = [
+        "| method | task | ours: success (95% Wilson) | trials | paper | demos | steps | "
+        "train wall time (2 cores) | image | policy ms/step |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    variants = []
+    for task, run, method, label, demos, is_main in _labelled_runs():
+        row = _row(task, run, label, PAPER[method][task], demos)
+        if row is not None:
+            (rows if is_main else variants).append(row)
+    return "\n".join(rows + variants)
+
+
+def stages_table() -> str:
+    """How far the trials got (`automa eval`'s stages), for the runs whose logs score them."""
+    rows = [
+        "| method | task | trials | reached | lifted | carried | success |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for task, run, _, label, _, _ in _labelled_runs():
+        evaluation = _read(LOGS / f"eval_{task}_{run}.json")
+        stages = (evaluation or {}).get("stages") or {}
+        if not stages.get("scored"):
+            continue
+        cells = [
+            str(stages[name]) if name in stages else "-"
+            for name in ("reached", "lifted", "carried", "success")
+        ]
+        rows.append(f"| {label} | {task} | {stages['scored']} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def main() -> None:
+    print(stages_table() if sys.argv[1:] == ["--stages"] else results_table())
 
 
 if __name__ == "__main__":
