@@ -48,6 +48,7 @@ VARIANTS = {
     "-occluded": "occluded_points (occluded.toml)",
     "-chunk10": "action chunks of 10",
     "-chunk20": "action chunks of 20",
+    "-chunk10-retrained": "action chunks of 10, trained again with the same seeds",
     "-chunk10-seed1": "action chunks of 10, training seed 1",
     "-chunk10-seed2": "action chunks of 10, training seed 2",
     "-6k-chunk10": "6,000 steps, action chunks of 10",
