@@ -10,6 +10,8 @@ import pytest
 from automa_robot.stages import STAGES
 from tests.train.conftest import automa, train_lift
 
+STAGE_FIELDS = ("stage", "closest_cm", "lift_cm", "goal_cm")
+
 
 @pytest.fixture(scope="module")
 def checkpoint(lift_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
@@ -38,12 +40,18 @@ def _lines(log: Path) -> list[str]:
     return log.read_text().splitlines()
 
 
+def _logged(checkpoint: Path, folder: Path, capsys: pytest.CaptureFixture, trials: int) -> Path:
+    """A trial log of `trials` fresh trials, its report already read."""
+    log = folder / "eval.jsonl"
+    assert _eval(checkpoint, log, trials) == 0
+    capsys.readouterr()
+    return log
+
+
 def test_extending_keeps_the_logged_trials(
     checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
-    log = tmp_path / "eval.jsonl"
-    assert _eval(checkpoint, log, 2) == 0
-    capsys.readouterr()
+    log = _logged(checkpoint, tmp_path, capsys, 2)
     first = _lines(log)
     assert len(first) == 2 and all(json.loads(line)["policy_id"] for line in first)
     # Mark the logged trials so a rerun (which would rewrite them) shows.
@@ -67,13 +75,11 @@ def test_extending_keeps_the_logged_trials(
 def test_trials_logged_without_stages_are_kept_and_counted_apart(
     checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
-    log = tmp_path / "eval.jsonl"
-    assert _eval(checkpoint, log, 1) == 0
-    capsys.readouterr()
+    log = _logged(checkpoint, tmp_path, capsys, 1)
     scored = json.loads(_lines(log)[0])
     assert scored["stage"] in ("none", *STAGES)
     # A log written before trials were scored by stage has no such fields.
-    unscored = {k: v for k, v in scored.items() if k not in ("stage", "closest_cm", "lift_cm")}
+    unscored = {k: v for k, v in scored.items() if k not in STAGE_FIELDS}
     log.write_text(json.dumps(unscored) + "\n")
 
     assert (
