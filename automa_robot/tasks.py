@@ -103,6 +103,7 @@ class Episode:
     slots: dict[str, str]
     object_names: list[str]
     extra: dict[str, Any] = field(default_factory=dict)
+    goal: str | None = None  # the labelled object the named one must go to (None: Lift)
 
 
 def task_spec(name: str) -> TaskSpec:
@@ -174,11 +175,8 @@ class TaskEnv:
 
     def goal_point(self) -> np.ndarray | None:
         """Where the named object must go (Stack's bottom cube, Sort's bin); None for Lift."""
-        if not self.spec.goal:
-            return None
-        if self.spec.name.startswith("sort"):
-            return self.env.target_bin_pos()
-        return self._point(self._episode().object_names[1])
+        goal = self._episode().goal
+        return None if goal is None else self._point(goal)
 
     def object_root_bodies(self) -> list[int | None]:
         """Body id of each labelled object (bin 2's body for the target compartment)."""
@@ -285,6 +283,7 @@ def _sample_cubes(task_env: TaskEnv, rng: np.random.Generator, seed: int) -> Epi
         slots=slots,
         object_names=colours,
         extra={"cube_of": {c: i for i, c in enumerate(colours)}},
+        goal=None if name == "lift" else colours[1],
     )
 
 
@@ -303,6 +302,7 @@ def _sample_sort(task_env: TaskEnv, rng: np.random.Generator, seed: int) -> Epis
         instruction=task_env.spec.instruction.format(**slots),
         slots={"task": "sort", **slots},
         object_names=names + ["bin"],
+        goal="bin",
     )
 
 

@@ -106,15 +106,17 @@ def test_the_sort_expert_carries_its_object_over_the_goal(task: str) -> None:
     assert tracker.stage == "success" and tracker.nearest_goal_m <= OVER_GOAL_M
 
 
-def test_lift_has_no_goal() -> None:
-    from automa_robot.tasks import TaskEnv
+@pytest.mark.parametrize("task", ["lift", "stack", "stack_dist", "sort", "sort_dist"])
+def test_a_task_has_a_goal_point_where_its_spec_names_a_goal(task: str) -> None:
+    from automa_robot.tasks import TASKS, TaskEnv
 
-    task_env = TaskEnv("lift", image_size=64)
+    task_env = TaskEnv(task, image_size=64)
     try:
         task_env.reset(5)
-        assert task_env.goal_point() is None
+        assert (task_env.goal_point() is None) == (not TASKS[task].goal)
     finally:
         task_env.close()
+    assert (task == "lift") == (not TASKS[task].goal)
 
 
 def test_a_hand_that_never_moves_reaches_nothing() -> None:
