@@ -41,6 +41,7 @@ MERGE_EVERY = 25  # demos between merges while the dataset is small
 MERGE_GROWTH = 4
 MERGE_INTERVAL = 120.0  # seconds after which a small dataset takes its waiting demos anyway
 FAILED_LOG = "failed.txt"
+MAX_ACTION_NOISE = 1.0  # the OSC action's own range: more noise than signal past it
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,14 @@ class CollectConfig:
     workers: int = 1
     camera: str = DEFAULT_CAMERA
     merge_every: int = MERGE_EVERY
+    action_noise: float = 0.0  # sd of the drift added to executed actions (DART); 0 is exact
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.action_noise <= MAX_ACTION_NOISE:
+            raise DatasetError(
+                f"action noise must be in [0, {MAX_ACTION_NOISE}] action units, got "
+                f"{self.action_noise}; 0.1-0.3 drifts the hand by about 1 cm"
+            )
 
 
 @dataclass
@@ -114,7 +123,9 @@ def dataset_meta(config: CollectConfig) -> DatasetMeta:
         "env_kwargs": kwargs,
         "automa_task": config.task,
     }
-    return DatasetMeta(config.task, config.robot, config.camera, config.image_size, env_args)
+    return DatasetMeta(
+        config.task, config.robot, config.camera, config.image_size, env_args, config.action_noise
+    )
 
 
 # -- worker side ---------------------------------------------------------------------------
@@ -143,7 +154,7 @@ def _run_attempt(episode: int) -> Attempt:
         os._exit(1)  # orphaned by a killed parent: stop rather than keep simulating
     config: CollectConfig = _worker["config"]
     started = time.perf_counter()
-    demo = run_episode(_worker["env"], episode_seed(config.seed, episode))
+    demo = run_episode(_worker["env"], episode_seed(config.seed, episode), config.action_noise)
     demo.episode.extra["episode"] = episode
     if demo.success:
         path = parts_dir(config.out) / f"episode_{episode:08d}.h5"
@@ -173,7 +184,7 @@ def _check_compatible(out: Path, meta: DatasetMeta) -> None:
         return
     with open_dataset(out) as handle:
         have = read_meta(handle)
-    for name in ("task", "robot", "camera", "image_size"):
+    for name in ("task", "robot", "camera", "image_size", "action_noise"):
         if getattr(have, name) != getattr(meta, name):
             raise DatasetError(
                 f"{out} holds {name}={getattr(have, name)!r}, not {getattr(meta, name)!r}; "

@@ -48,6 +48,7 @@ class DatasetMeta:
     camera: str
     image_size: int
     env_args: dict[str, Any]
+    action_noise: float = 0.0  # the drift executed actions carried; ``actions`` are the expert's
 
     def as_attrs(self) -> dict[str, Any]:
         """The ``data`` group's attributes for this meta."""
@@ -59,6 +60,7 @@ class DatasetMeta:
             "camera": self.camera,
             "image_size": self.image_size,
             "uv_convention": UV_CONVENTION,
+            "action_noise": self.action_noise,
         }
 
 
@@ -143,6 +145,8 @@ def read_meta(handle: Any) -> DatasetMeta:
         camera=str(attrs["camera"]),
         image_size=int(attrs["image_size"]),
         env_args=json.loads(attrs["env_args"]),
+        # Files written before the setting existed were collected without noise.
+        action_noise=float(attrs.get("action_noise", 0.0)),
     )
 
 
@@ -250,6 +254,7 @@ def _summarise(path: Path) -> dict[str, Any]:
             "robot": meta.robot,
             "camera": meta.camera,
             "image_size": meta.image_size,
+            "action_noise": meta.action_noise,
             "env_name": meta.env_args.get("env_name"),
             "demos": len(names),
             "total_steps": int(data.attrs.get("total", sum(lengths))),

@@ -95,6 +95,10 @@ class _Recorder:
         self._add("actions", action.astype(np.float32))
         self._add("rewards", np.float32(reward))
 
+    def executed(self, action: np.ndarray) -> None:
+        """Record the action the simulator stepped, when it differs from the expert's."""
+        self._add("executed_actions", action.astype(np.float32))
+
     def arrays(self) -> dict[str, np.ndarray]:
         """Stack the per-step rows; ``dones`` marks the last step."""
         steps = len(self.rows["actions"])
@@ -105,16 +109,53 @@ class _Recorder:
         return out
 
 
-def run_episode(task_env: TaskEnv, seed: int) -> Demo:
-    """Reset to ``seed``, run the expert to its end or the step limit, and record everything."""
+# Drift from one step persists into the next, as a policy's errors persist over its action
+# chunk: i.i.d. noise would be undone by the expert the step after and show it no real error.
+NOISE_CORRELATION = 0.9
+NOISE_STREAM = 0x6E6F  # keeps the noise independent of the scene the episode seed draws
+
+
+class ActionNoise:
+    """Correlated Gaussian noise on the arm's translation, for DART-style collection.
+
+    The executed action drifts the hand off the expert's path; the expert, which reads the
+    state every step, labels how to come back. Gripper and rotation are left exact: noise on
+    them knocks objects over rather than showing a recovery.
+    """
+
+    def __init__(self, scale: float, seed: int) -> None:
+        self.scale = scale
+        self.rng = np.random.default_rng([seed, NOISE_STREAM])
+        self.state = np.zeros(3)
+
+    def apply(self, action: np.ndarray) -> np.ndarray:
+        """``action`` with this step's drift added to its first three (x, y, z) entries."""
+        fresh = self.rng.normal(0.0, self.scale, 3)
+        self.state = NOISE_CORRELATION * self.state + np.sqrt(1 - NOISE_CORRELATION**2) * fresh
+        noisy = np.array(action, dtype=np.float64)
+        noisy[:3] = np.clip(noisy[:3] + self.state, -1.0, 1.0)
+        return noisy
+
+
+def run_episode(task_env: TaskEnv, seed: int, action_noise: float = 0.0) -> Demo:
+    """Reset to ``seed``, run the expert to its end or the step limit, and record everything.
+
+    With ``action_noise`` (the drift's standard deviation, in action units) the simulator
+    steps a perturbed action while ``actions`` keeps the expert's own; ``executed_actions``
+    holds what was stepped.
+    """
     episode = task_env.reset(seed)
     recorder = _Recorder(task_env)
     expert = make_expert(task_env)
+    noise = ActionNoise(action_noise, seed) if action_noise > 0 else None
     obs = task_env.last_obs
     for step, action in enumerate(expert.actions()):
         if step >= task_env.spec.max_steps:
             break
         recorder.observe(obs)
-        obs, reward = task_env.step(action)
+        executed = action if noise is None else noise.apply(action)
+        obs, reward = task_env.step(executed)
         recorder.act(action, reward)
+        if noise is not None:
+            recorder.executed(executed)
     return Demo(episode=episode, success=task_env.success(), arrays=recorder.arrays())

@@ -46,4 +46,9 @@ def run_info(args: argparse.Namespace) -> int:
     for key, spec in summary["keys"].items():
         print(f"    {key:<28} {spec['dtype']:<8} {tuple(spec['shape'])}")
     print(f"  pixel labels: {summary['uv_convention']}")
+    if summary["action_noise"]:
+        print(
+            f"  collected with action noise {summary['action_noise']:g}: `actions` are the "
+            "expert's, `executed_actions` what the simulator stepped"
+        )
     return 0
