@@ -18,7 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from automa_robot.policy_data import PolicyDataError, _concat, read_demos, z_parameters
+from automa_robot.policy_data import DemoRecord, PolicyDataError, _concat, read_demos, z_parameters
+from automa_robot.rollout import Policy, PolicyError
+from compiler.batch import Demos
+from compiler.plan import Plan
 
 EEF_FIELDS = ("robot0_eef_pose", "eef_pos", "robot0_eef_pos")
 
@@ -30,10 +33,10 @@ SPLITS = ("auto", "val", "train", "all")
 class SplitDemos:
     """A loaded policy and the demos of one split of a dataset, normalised as it was trained."""
 
-    policy: Any
-    plan: Any
-    records: list[Any]
-    demos: Any
+    policy: Policy
+    plan: Plan
+    records: list[DemoRecord]
+    demos: Demos
     split: str
 
 
@@ -41,7 +44,6 @@ def load_split(
     checkpoint: str, dataset: str, split: str = "auto", max_demos: int | None = None
 ) -> SplitDemos:
     """Load `checkpoint` and the demos of `dataset` in `split` (auto: val on its own data)."""
-    from automa_robot.rollout import Policy, PolicyError
     from compiler.checkpoint import read_checkpoint
 
     if split not in SPLITS:
@@ -75,7 +77,7 @@ def load_split(
 
 
 def _is_training_dataset(
-    details: dict[str, Any], source: str, dataset: str, records: list[Any]
+    details: dict[str, Any], source: str, dataset: str, records: list[DemoRecord]
 ) -> bool:
     """Whether `dataset` holds the run's demos: every episode seed it trained on, or its path."""
     seeds = details.get("demo_seeds")

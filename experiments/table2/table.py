@@ -30,14 +30,26 @@ MAIN_DATA = {
     "sort": "-recollected",
     "sort_dist": "-recollected",
 }
-DEMO_SUFFIXES = ("-100demos", "-300demos", "-900demos", "-recollected", "-300demos-homeyaw")
+DEMO_SUFFIXES = (
+    "-100demos",
+    "-300demos",
+    "-900demos",
+    "-recollected",
+    "-300demos-homeyaw",
+    "-300demos-noise10",
+    "-300demos-noise20",
+)
 # How a row on another collection of as many demos as the main rows is told apart.
 SAME_SIZE = {
     "": "first collection",
     "-recollected": "second collection",
 }
 # Collections whose expert differs from the first one's, and how.
-EXPERTS = {"-300demos-homeyaw": "expert turns only to a narrow side (94a7d29)"}
+EXPERTS = {
+    "-300demos-homeyaw": "expert turns only to a narrow side (94a7d29)",
+    "-300demos-noise10": "collected with --action-noise 0.1",
+    "-300demos-noise20": "collected with --action-noise 0.2",
+}
 # Variants (same steps as the main runs unless they say so), in the order they are listed.
 VARIANTS = {
     "": "",
