@@ -32,6 +32,7 @@ from automa_robot.dataset import (
     stored_episodes,
     write_demo_file,
 )
+from automa_robot.experts import MISTAKE_TASKS
 from automa_robot.sim import configure_runtime
 from automa_robot.tasks import DEFAULT_CAMERA, build_env_kwargs, env_class_name
 
@@ -58,12 +59,20 @@ class CollectConfig:
     camera: str = DEFAULT_CAMERA
     merge_every: int = MERGE_EVERY
     action_noise: float = 0.0  # sd of the drift added to executed actions (DART); 0 is exact
+    mistakes: float = 0.0  # share of episodes whose first placement misses on purpose
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.action_noise <= MAX_ACTION_NOISE:
             raise DatasetError(
                 f"action noise must be in [0, {MAX_ACTION_NOISE}] action units, got "
                 f"{self.action_noise}; 0.1-0.3 drifts the hand by about 1 cm"
+            )
+        if not 0.0 <= self.mistakes <= 1.0:
+            raise DatasetError(f"mistakes is a share of episodes in [0, 1], got {self.mistakes}")
+        if self.mistakes > 0 and self.task not in MISTAKE_TASKS:
+            raise DatasetError(
+                f"only the {' and '.join(MISTAKE_TASKS)} experts can miss on purpose, not "
+                f"{self.task}; drop --mistakes"
             )
 
 
@@ -124,7 +133,13 @@ def dataset_meta(config: CollectConfig) -> DatasetMeta:
         "automa_task": config.task,
     }
     return DatasetMeta(
-        config.task, config.robot, config.camera, config.image_size, env_args, config.action_noise
+        config.task,
+        config.robot,
+        config.camera,
+        config.image_size,
+        env_args,
+        config.action_noise,
+        config.mistakes,
     )
 
 
@@ -154,7 +169,8 @@ def _run_attempt(episode: int) -> Attempt:
         os._exit(1)  # orphaned by a killed parent: stop rather than keep simulating
     config: CollectConfig = _worker["config"]
     started = time.perf_counter()
-    demo = run_episode(_worker["env"], episode_seed(config.seed, episode), config.action_noise)
+    seed = episode_seed(config.seed, episode)
+    demo = run_episode(_worker["env"], seed, config.action_noise, config.mistakes)
     demo.episode.extra["episode"] = episode
     if demo.success:
         path = parts_dir(config.out) / f"episode_{episode:08d}.h5"
@@ -184,7 +200,7 @@ def _check_compatible(out: Path, meta: DatasetMeta) -> None:
         return
     with open_dataset(out) as handle:
         have = read_meta(handle)
-    for name in ("task", "robot", "camera", "image_size", "action_noise"):
+    for name in ("task", "robot", "camera", "image_size", "action_noise", "mistakes"):
         if getattr(have, name) != getattr(meta, name):
             raise DatasetError(
                 f"{out} holds {name}={getattr(have, name)!r}, not {getattr(meta, name)!r}; "

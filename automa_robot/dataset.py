@@ -49,6 +49,7 @@ class DatasetMeta:
     image_size: int
     env_args: dict[str, Any]
     action_noise: float = 0.0  # the drift executed actions carried; ``actions`` are the expert's
+    mistakes: float = 0.0  # share of episodes with a deliberate miss (``labels/imitate``)
 
     def as_attrs(self) -> dict[str, Any]:
         """The ``data`` group's attributes for this meta."""
@@ -61,6 +62,7 @@ class DatasetMeta:
             "image_size": self.image_size,
             "uv_convention": UV_CONVENTION,
             "action_noise": self.action_noise,
+            "mistakes": self.mistakes,
         }
 
 
@@ -147,6 +149,7 @@ def read_meta(handle: Any) -> DatasetMeta:
         env_args=json.loads(attrs["env_args"]),
         # Files written before the setting existed were collected without noise.
         action_noise=float(attrs.get("action_noise", 0.0)),
+        mistakes=float(attrs.get("mistakes", 0.0)),
     )
 
 
@@ -255,6 +258,7 @@ def _summarise(path: Path) -> dict[str, Any]:
             "camera": meta.camera,
             "image_size": meta.image_size,
             "action_noise": meta.action_noise,
+            "mistakes": meta.mistakes,
             "env_name": meta.env_args.get("env_name"),
             "demos": len(names),
             "total_steps": int(data.attrs.get("total", sum(lengths))),

@@ -99,6 +99,10 @@ class _Recorder:
         """Record the action the simulator stepped, when it differs from the expert's."""
         self._add("executed_actions", action.astype(np.float32))
 
+    def imitate(self, imitate: bool) -> None:
+        """Record whether the last action is one to learn (not part of a deliberate miss)."""
+        self._add("labels/imitate", np.uint8(imitate))
+
     def arrays(self) -> dict[str, np.ndarray]:
         """Stack the per-step rows; ``dones`` marks the last step."""
         steps = len(self.rows["actions"])
@@ -113,6 +117,9 @@ class _Recorder:
 # chunk: i.i.d. noise would be undone by the expert the step after and show it no real error.
 NOISE_CORRELATION = 0.9
 NOISE_STREAM = 0x6E6F  # keeps the noise independent of the scene the episode seed draws
+MISTAKE_STREAM = 0x6D69  # and the mistakes independent of both
+# How far beside the bottom cube a deliberate miss lets go: the misses trained policies make.
+MISPLACE_RANGE_M = (0.03, 0.07)
 
 
 class ActionNoise:
@@ -137,16 +144,30 @@ class ActionNoise:
         return noisy
 
 
-def run_episode(task_env: TaskEnv, seed: int, action_noise: float = 0.0) -> Demo:
+def draw_misplace(seed: int, mistakes: float) -> np.ndarray | None:
+    """With probability ``mistakes``, the (x, y) offset of an episode's deliberate miss."""
+    rng = np.random.default_rng([seed, MISTAKE_STREAM])
+    if mistakes <= 0 or rng.random() >= mistakes:
+        return None
+    angle = rng.uniform(0.0, 2 * np.pi)
+    radius = rng.uniform(*MISPLACE_RANGE_M)
+    return radius * np.array([np.cos(angle), np.sin(angle)])
+
+
+def run_episode(
+    task_env: TaskEnv, seed: int, action_noise: float = 0.0, mistakes: float = 0.0
+) -> Demo:
     """Reset to ``seed``, run the expert to its end or the step limit, and record everything.
 
     With ``action_noise`` (the drift's standard deviation, in action units) the simulator
     steps a perturbed action while ``actions`` keeps the expert's own; ``executed_actions``
-    holds what was stepped.
+    holds what was stepped. With ``mistakes`` (a probability; Stack tasks) the expert first
+    lets go beside the bottom cube and then recovers; ``labels/imitate`` is 0 on the steps
+    of the miss, which training leaves out.
     """
     episode = task_env.reset(seed)
     recorder = _Recorder(task_env)
-    expert = make_expert(task_env)
+    expert = make_expert(task_env, draw_misplace(seed, mistakes))
     noise = ActionNoise(action_noise, seed) if action_noise > 0 else None
     obs = task_env.last_obs
     for step, action in enumerate(expert.actions()):
@@ -158,4 +179,6 @@ def run_episode(task_env: TaskEnv, seed: int, action_noise: float = 0.0) -> Demo
         recorder.act(action, reward)
         if noise is not None:
             recorder.executed(executed)
+        if mistakes > 0:
+            recorder.imitate(expert.imitate)
     return Demo(episode=episode, success=task_env.success(), arrays=recorder.arrays())

@@ -51,6 +51,9 @@ class WaypointExpert:
         self.n_action = self.env.action_spec[0].shape[0]
         self.grip = OPEN
         self.home_yaw = self._current_yaw()
+        # False while the script makes a deliberate mistake: a policy should learn the way
+        # back from it, not the mistake.
+        self.imitate = True
 
     # -- state -------------------------------------------------------------------------------
     def eef_pos(self) -> np.ndarray:
@@ -112,6 +115,11 @@ class CubeExpert(WaypointExpert):
     carry_height = 0.12
     attempts = 3
 
+    def __init__(self, task_env: TaskEnv, misplace: np.ndarray | None = None) -> None:
+        super().__init__(task_env)
+        # Stack only: the (x, y) offset in metres of a deliberately missed first placement.
+        self.misplace = misplace
+
     def cube_yaw(self, index: int) -> float:
         """The grasp yaw for cube ``index`` nearest the hand's home yaw."""
         quat = self.env.sim.data.body_xquat[self.env.cube_body_ids[index]]
@@ -143,14 +151,19 @@ class CubeExpert(WaypointExpert):
             yield from self.hold(self.eef_pos(), self._current_yaw(), CLOSED, 5)
             return
         yaw = self._current_yaw()
-        for _ in range(self.attempts):
+        for attempt in range(self.attempts):
             base = self.env.cube_pos(1)
+            if attempt == 0 and self.misplace is not None:
+                # Aim beside the bottom cube, let go there, then recover as from a real miss.
+                self.imitate = False
+                base = base + [self.misplace[0], self.misplace[1], 0.0]
             half = self.env.half_sizes[0] + self.env.half_sizes[1]
             yield from self.move(base + [0, 0, half + 0.06], yaw, tol=0.008)
             yield from self.move(base + [0, 0, half + 0.008], yaw, tol=0.004, max_steps=40)
             place = self.eef_pos()
             yield from self.hold(place, yaw, OPEN, 8)
             yield from self.move(place + [0, 0, 0.06], yaw, tol=0.02, max_steps=30)
+            self.imitate = True
             if self.task_env.success():
                 return
             if not self.grasping(self.env.cubes[0]):
@@ -231,8 +244,18 @@ class SortExpert(WaypointExpert):
         yield from self.move(above, yaw, tol=0.02, max_steps=40)
 
 
-def make_expert(task_env: TaskEnv) -> WaypointExpert:
-    """The scripted expert for ``task_env``'s task, set up for its current episode."""
+MISTAKE_TASKS = ("stack", "stack_dist")  # whose expert can miss its placement on purpose
+
+
+def make_expert(task_env: TaskEnv, misplace: np.ndarray | None = None) -> WaypointExpert:
+    """The scripted expert for ``task_env``'s task, set up for its current episode.
+
+    ``misplace`` (Stack tasks only) sets the first placement that far beside the bottom cube.
+    """
+    if misplace is not None and task_env.spec.name not in MISTAKE_TASKS:
+        raise ValueError(
+            f"only {' and '.join(MISTAKE_TASKS)} can misplace, not {task_env.spec.name}"
+        )
     if task_env.spec.name.startswith("sort"):
         return SortExpert(task_env)
-    return CubeExpert(task_env)
+    return CubeExpert(task_env, misplace)

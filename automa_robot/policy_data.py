@@ -37,6 +37,7 @@ from compiler.plan import Plan
 
 STD_FLOOR = 1e-2
 EEF_POSE_KEY = "robot0_eef_pose"
+IMITATE_KEY = "labels/imitate"  # written by `automa collect --mistakes`
 # A gripper pointing down is a half turn about a horizontal axis, where axis-angle jumps
 # between +pi n and -pi n. Poses are read with the rotation vector on the side of this
 # direction (angle in [0, 2 pi)), which is the same rotation and continuous there.
@@ -70,6 +71,15 @@ class DemoRecord:
     actions: np.ndarray
     objects: list[dict[str, tuple[float, float]]]
     fields: dict[str, np.ndarray]
+    # Per step, whether to learn from it (`labels/imitate`); None means every step.
+    imitate: np.ndarray | None = None
+
+    def kept_rows(self, horizon: int) -> np.ndarray:
+        """The steps to train on: those whose action chunk lies wholly outside a deliberate miss."""
+        if self.imitate is None:
+            return np.arange(len(self.actions))
+        covered = action_chunks(self.imitate.reshape(-1, 1), horizon).reshape(len(self.actions), -1)
+        return np.flatnonzero(covered.all(axis=1))
 
 
 @dataclass
@@ -322,6 +332,7 @@ def _record(
         actions=np.asarray(group["actions"][:], dtype=np.float32),
         objects=objects,
         fields=fields,
+        imitate=np.asarray(group[IMITATE_KEY][:], dtype=bool) if IMITATE_KEY in group else None,
     )
 
 
@@ -354,24 +365,27 @@ def z_parameters(stats: Stats) -> tuple[np.ndarray, np.ndarray]:
 def _concat(records: list[DemoRecord], plan: Plan, stats: dict[str, Stats]) -> Demos:
     if not records:
         return Demos([], {}, None, [], {})
-    instructions = [r.instruction for r in records for _ in range(len(r.actions))]
+    kept = [(r, r.kept_rows(plan.output_horizon)) for r in records]
+    instructions = [r.instruction for r, rows in kept for _ in rows]
     observations: dict[str, np.ndarray] = {}
     for item in plan.inputs:
         if item.type.kind == "text":
             continue
-        value = np.concatenate([r.observations[item.name] for r in records])
+        value = np.concatenate([r.observations[item.name][rows] for r, rows in kept])
         if item.type.kind == "vector":
             mean, std = z_parameters(stats[f"obs/{item.name}"])
             value = ((value - mean) / std).astype(np.float32)
         observations[item.name] = value
     mean, std = z_parameters(stats["action"])
-    actions = np.concatenate([action_chunks(r.actions, plan.output_horizon) for r in records])
+    actions = np.concatenate(
+        [action_chunks(r.actions, plan.output_horizon)[rows] for r, rows in kept]
+    )
     actions = ((actions - mean) / std).astype(np.float32)
-    objects = [row for r in records for row in r.objects]
+    objects = [r.objects[step] for r, rows in kept for step in rows]
     fields = {}
     pixels = pixel_field_keys(plan)
     for key in records[0].fields:
-        value = np.concatenate([r.fields[key] for r in records])
+        value = np.concatenate([r.fields[key][rows] for r, rows in kept])
         if key in pixels:
             fields[key] = value.astype(np.float32)
             continue

@@ -42,6 +42,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="drift the executed arm motion by correlated noise of this sd (action units; "
         "0.2 is about 1 cm) while recording the expert's correction, as in DART (default 0)",
     )
+    parser.add_argument(
+        "--mistakes",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="share of demos (stack, stack_dist) whose expert first lets go 3-7 cm beside the "
+        "bottom cube and then recovers; training learns the recovery, not the miss (default 0)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the run report as JSON")
     parser.set_defaults(handler=run)
@@ -53,25 +61,27 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"unknown task {args.task!r}; run `automa tasks` to list them")
     if args.demos < 1 or args.workers < 1:
         raise CommandError("--demos and --workers must be at least 1")
-    if not 0.0 <= args.action_noise <= 1.0:
-        raise CommandError("--action-noise must be in [0, 1] (action units; try 0.2)")
     if args.image < 16:
         raise CommandError("--image must be at least 16 (pixels per side)")
     from automa_robot.collect import CollectConfig, collect, describe, report_json
     from automa_robot.dataset import DatasetError
 
-    config = CollectConfig(
-        task=args.task,
-        out=args.out or Path("data") / f"{args.task}.hdf5",
-        demos=args.demos,
-        robot=args.robot,
-        image_size=args.image,
-        seed=args.seed,
-        workers=args.workers,
-        camera=args.camera,
-        merge_every=max(1, args.merge_every),
-        action_noise=args.action_noise,
-    )
+    try:
+        config = CollectConfig(
+            task=args.task,
+            out=args.out or Path("data") / f"{args.task}.hdf5",
+            demos=args.demos,
+            robot=args.robot,
+            image_size=args.image,
+            seed=args.seed,
+            workers=args.workers,
+            camera=args.camera,
+            merge_every=max(1, args.merge_every),
+            action_noise=args.action_noise,
+            mistakes=args.mistakes,
+        )
+    except DatasetError as error:
+        raise CommandError(str(error)) from None
     bar = None
     if not args.no_progress and not args.json:
         from tqdm import tqdm

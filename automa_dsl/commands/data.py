@@ -51,4 +51,9 @@ def run_info(args: argparse.Namespace) -> int:
             f"  collected with action noise {summary['action_noise']:g}: `actions` are the "
             "expert's, `executed_actions` what the simulator stepped"
         )
+    if summary["mistakes"]:
+        print(
+            f"  collected with mistakes {summary['mistakes']:g}: that share of demos first lets "
+            "go beside the goal, then recovers; training skips the miss (`labels/imitate`)"
+        )
     return 0

@@ -95,5 +95,5 @@ def test_noise_outside_the_action_range_is_refused(tmp_path, value: float) -> No
         "--action-noise",
         str(value),
     )
-    assert_one_line_error(result, "--action-noise must be in [0, 1]")
+    assert_one_line_error(result, "action noise must be in [0, 1.0]")
     assert not (tmp_path / "x.hdf5").exists()

@@ -1,0 +1,103 @@
+"""Demos with a deliberate miss: the Stack expert lets go beside the cube, then recovers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from automa_dsl.loader import load
+from automa_robot.collect import CollectConfig, collect
+from automa_robot.dataset import DatasetError
+from automa_robot.episode import MISPLACE_RANGE_M, draw_misplace
+from automa_robot.policy_data import DemoRecord, RobotSource
+from compiler.lower import lower
+from tests.robot.test_cli_errors import assert_one_line_error, run
+from tests.train.conftest import ROOT
+
+
+def test_the_share_of_misses_and_their_distance() -> None:
+    assert all(draw_misplace(seed, 0.0) is None for seed in range(50))
+    offsets = [draw_misplace(seed, 1.0) for seed in range(50)]
+    radii = np.array([np.hypot(*offset) for offset in offsets if offset is not None])
+    assert len(radii) == 50
+    assert np.all((radii >= MISPLACE_RANGE_M[0]) & (radii <= MISPLACE_RANGE_M[1]))
+    half = [draw_misplace(seed, 0.5) is not None for seed in range(400)]
+    assert 0.4 < np.mean(half) < 0.6
+    assert np.array_equal(draw_misplace(11, 1.0), draw_misplace(11, 1.0))
+
+
+def record_with(imitate: list[int] | None) -> DemoRecord:
+    steps = 8
+    return DemoRecord(
+        name="demo_0",
+        seed=0,
+        instruction="",
+        slots={},
+        observations={},
+        actions=np.zeros((steps, 7), np.float32),
+        objects=[{} for _ in range(steps)],
+        fields={},
+        imitate=None if imitate is None else np.array(imitate, bool),
+    )
+
+
+def test_a_chunk_reaching_into_the_miss_is_not_trained_on() -> None:
+    record = record_with([1, 1, 1, 0, 0, 1, 1, 1])
+    assert record.kept_rows(1).tolist() == [0, 1, 2, 5, 6, 7]
+    # Steps 1 and 2 would be taught the miss's first actions through their chunks.
+    assert record.kept_rows(3).tolist() == [0, 5, 6, 7]
+    assert record_with(None).kept_rows(3).tolist() == list(range(8))
+
+
+@pytest.fixture(scope="module")
+def missed_stack(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One 64-px Stack demo whose expert misses its first placement."""
+    out = tmp_path_factory.mktemp("mistakes") / "stack.hdf5"
+    collect(CollectConfig(task="stack", out=out, demos=1, image_size=64, seed=3, mistakes=1.0))
+    return out
+
+
+def test_the_expert_misses_then_stacks(missed_stack: Path) -> None:
+    with h5py.File(missed_stack, "r") as handle:
+        assert handle["data"].attrs["mistakes"] == 1.0
+        group = handle["data/demo_0"]
+        imitate = group["labels/imitate"][:].astype(bool)
+        grip = group["actions"][:, -1]
+        points = group["labels/object_pos"][:]
+    missed = np.flatnonzero(~imitate)
+    assert len(missed) > 0 and np.array_equal(missed, np.arange(missed[0], missed[-1] + 1))
+    releases = np.flatnonzero((grip[:-1] > 0) & (grip[1:] < 0)) + 1
+    assert len(releases) >= 2
+    assert not imitate[releases[0]], "the first release is part of the miss"
+    assert imitate[releases[-1]], "the last release, onto the cube, is to be learnt"
+    # After the miss the top cube lies beside the bottom one; at the end it is on it.
+    beside = np.hypot(*(points[missed[-1], 0, :2] - points[missed[-1], 1, :2]))
+    on_top = np.hypot(*(points[-1, 0, :2] - points[-1, 1, :2]))
+    assert beside > 0.025 and on_top < 0.02
+
+
+def test_training_leaves_out_the_miss(missed_stack: Path) -> None:
+    hierarchy = load(ROOT / "hierarchies" / "stack.hier")
+    plan = lower(hierarchy)
+    source = RobotSource(missed_stack, hierarchy, plan, val_fraction=0.0)
+    (record,) = source.train_records
+    assert record.imitate is not None and not record.imitate.all()
+    samples = source.training()
+    assert len(samples) == len(record.kept_rows(plan.output_horizon)) < len(record.actions)
+    assert len(samples.actions) == len(samples.objects) == len(samples)
+    for name, value in samples.observations.items():
+        assert len(value) == len(samples), name
+
+
+def test_only_stack_experts_miss_on_purpose(tmp_path: Path) -> None:
+    with pytest.raises(DatasetError, match="only the stack and stack_dist experts"):
+        CollectConfig(task="lift", out=tmp_path / "x.hdf5", demos=1, mistakes=0.5)
+    out = str(tmp_path / "x.hdf5")
+    result = run("collect", "sort", "--demos", "1", "--out", out, "--mistakes", "0.5")
+    assert_one_line_error(result, "only the stack and stack_dist experts can miss on purpose")
+    result = run("collect", "stack", "--demos", "1", "--out", out, "--mistakes", "2")
+    assert_one_line_error(result, "mistakes is a share of episodes in [0, 1]")
+    assert not Path(out).exists()
