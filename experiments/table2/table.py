@@ -37,18 +37,18 @@ DEMO_SUFFIXES = (
     "-recollected",
     "-300demos-homeyaw",
     "-300demos-noise10",
-    "-300demos-noise20",
+    "-300demos-mistakes50",
 )
 # How a row on another collection of as many demos as the main rows is told apart.
 SAME_SIZE = {
     "": "first collection",
     "-recollected": "second collection",
 }
-# Collections whose expert differs from the first one's, and how.
+# Collections made otherwise than the first one (another expert, or collect options), and how.
 EXPERTS = {
     "-300demos-homeyaw": "expert turns only to a narrow side (94a7d29)",
     "-300demos-noise10": "collected with --action-noise 0.1",
-    "-300demos-noise20": "collected with --action-noise 0.2",
+    "-300demos-mistakes50": "collected with --mistakes 0.5",
 }
 # Variants (same steps as the main runs unless they say so), in the order they are listed.
 VARIANTS = {
@@ -136,7 +136,7 @@ def _labelled_runs() -> list[tuple[str, str, str, str, int | None, bool]]:
             demos = _demos(task, data)
             if demos != main_demos:
                 details = [f"{demos} demos"]
-            elif data != MAIN_DATA[task]:
+            elif data != MAIN_DATA[task] and data not in EXPERTS:
                 details = [f"{demos} demos, {SAME_SIZE.get(data, data.lstrip('-'))}"]
             else:
                 details = []
