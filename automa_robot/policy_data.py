@@ -362,6 +362,11 @@ def z_parameters(stats: Stats) -> tuple[np.ndarray, np.ndarray]:
     return mean, std
 
 
+def _take(values: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """``values[rows]``, without copying when every row is kept (a demo with no miss)."""
+    return values if len(rows) == len(values) else values[rows]
+
+
 def _concat(records: list[DemoRecord], plan: Plan, stats: dict[str, Stats]) -> Demos:
     if not records:
         return Demos([], {}, None, [], {})
@@ -371,21 +376,21 @@ def _concat(records: list[DemoRecord], plan: Plan, stats: dict[str, Stats]) -> D
     for item in plan.inputs:
         if item.type.kind == "text":
             continue
-        value = np.concatenate([r.observations[item.name][rows] for r, rows in kept])
+        value = np.concatenate([_take(r.observations[item.name], rows) for r, rows in kept])
         if item.type.kind == "vector":
             mean, std = z_parameters(stats[f"obs/{item.name}"])
             value = ((value - mean) / std).astype(np.float32)
         observations[item.name] = value
     mean, std = z_parameters(stats["action"])
     actions = np.concatenate(
-        [action_chunks(r.actions, plan.output_horizon)[rows] for r, rows in kept]
+        [_take(action_chunks(r.actions, plan.output_horizon), rows) for r, rows in kept]
     )
     actions = ((actions - mean) / std).astype(np.float32)
     objects = [r.objects[step] for r, rows in kept for step in rows]
     fields = {}
     pixels = pixel_field_keys(plan)
     for key in records[0].fields:
-        value = np.concatenate([r.fields[key][rows] for r, rows in kept])
+        value = np.concatenate([_take(r.fields[key], rows) for r, rows in kept])
         if key in pixels:
             fields[key] = value.astype(np.float32)
             continue
