@@ -59,7 +59,7 @@ class CollectConfig:
     camera: str = DEFAULT_CAMERA
     merge_every: int = MERGE_EVERY
     action_noise: float = 0.0  # sd of the drift added to executed actions (DART); 0 is exact
-    mistakes: float = 0.0  # share of episodes whose first placement misses on purpose
+    mistakes: float = 0.0  # share of episodes whose first placement or grasp misses on purpose
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.action_noise <= MAX_ACTION_NOISE:
@@ -71,8 +71,8 @@ class CollectConfig:
             raise DatasetError(f"mistakes is a share of episodes in [0, 1], got {self.mistakes}")
         if self.mistakes > 0 and self.task not in MISTAKE_TASKS:
             raise DatasetError(
-                f"only the {' and '.join(MISTAKE_TASKS)} experts can miss on purpose, not "
-                f"{self.task}; drop --mistakes"
+                f"only the {', '.join(MISTAKE_TASKS[:-1])} and {MISTAKE_TASKS[-1]} experts can "
+                f"miss on purpose, not {self.task}; drop --mistakes"
             )
 
 

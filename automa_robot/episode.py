@@ -118,7 +118,8 @@ class _Recorder:
 NOISE_CORRELATION = 0.9
 NOISE_STREAM = 0x6E6F  # keeps the noise independent of the scene the episode seed draws
 MISTAKE_STREAM = 0x6D69  # and the mistakes independent of both
-# How far beside the bottom cube a deliberate miss lets go: the misses trained policies make.
+# How far beside its target (the bottom cube, or the object to grasp) a deliberate miss
+# goes: the misses trained policies make.
 MISPLACE_RANGE_M = (0.03, 0.07)
 
 
@@ -161,8 +162,9 @@ def run_episode(
 
     With ``action_noise`` (the drift's standard deviation, in action units) the simulator
     steps a perturbed action while ``actions`` keeps the expert's own; ``executed_actions``
-    holds what was stepped. With ``mistakes`` (a probability; Stack tasks) the expert first
-    lets go beside the bottom cube and then recovers; ``labels/imitate`` is 0 on the steps
+    holds what was stepped. With ``mistakes`` (a probability; Stack and Sort tasks) the
+    expert first lets go beside the bottom cube (Stack) or closes on nothing beside the
+    object (Sort) and then recovers; ``labels/imitate`` is 0 on the steps
     of the miss, which training leaves out.
     """
     episode = task_env.reset(seed)

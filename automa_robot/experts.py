@@ -180,8 +180,10 @@ class SortExpert(WaypointExpert):
 
     attempts = 3
 
-    def __init__(self, task_env: TaskEnv) -> None:
+    def __init__(self, task_env: TaskEnv, misgrasp: np.ndarray | None = None) -> None:
         super().__init__(task_env)
+        # The (x, y) offset in metres beside the object of a deliberately missed first grasp.
+        self.misgrasp = misgrasp
         self.target = self.env.target_index
         self.name = SORT_OBJECTS[self.target]
         self.obj = self.env.objects[self.target]
@@ -210,8 +212,32 @@ class SortExpert(WaypointExpert):
         pulled[:2] = self.base[:2] + offset * REACH / distance
         return pulled
 
+    def miss_grasp(self, offset: np.ndarray) -> Iterator[Action]:
+        """Go down beside the object, close on nothing and rise: a cloned policy's miss.
+
+        The hand stops above the object's top, so whichever side it misses on, it closes on
+        air rather than knocking the object over, and the retry starts from a real miss.
+        """
+        self.imitate = False
+        pos = self.env.object_pos(self.target)
+        yaw = self.grasp_yaw()
+        beside = pos[:2] + offset
+        self.grip = OPEN
+        yield from self.move(np.array([beside[0], beside[1], SAFE_Z]), yaw, tol=0.015)
+        low = pos[2] + self.extents[2] + 0.02
+        yield from self.move(np.array([beside[0], beside[1], low]), yaw, tol=0.007, max_steps=60)
+        yield from self.hold(self.eef_pos(), yaw, CLOSED, 12)
+        up = self.eef_pos()
+        up[2] = SAFE_Z
+        yield from self.move(up, yaw, tol=0.02, max_steps=60)
+        # Opening the empty hand is the first step of the recovery, and is learnt.
+        self.imitate = True
+        yield from self.hold(self.eef_pos(), yaw, OPEN, 8)
+
     def pick(self) -> Iterator[Action]:
         """Grasp the object and raise it to the travel height, retrying a miss."""
+        if self.misgrasp is not None:
+            yield from self.miss_grasp(self.misgrasp)
         for _ in range(self.attempts):
             pos = self.env.object_pos(self.target)
             yaw = self.grasp_yaw()
@@ -244,18 +270,18 @@ class SortExpert(WaypointExpert):
         yield from self.move(above, yaw, tol=0.02, max_steps=40)
 
 
-MISTAKE_TASKS = ("stack", "stack_dist")  # whose expert can miss its placement on purpose
+# Whose expert can miss on purpose: Stack's its first placement, Sort's its first grasp.
+MISTAKE_TASKS = ("stack", "stack_dist", "sort", "sort_dist")
 
 
-def make_expert(task_env: TaskEnv, misplace: np.ndarray | None = None) -> WaypointExpert:
+def make_expert(task_env: TaskEnv, miss: np.ndarray | None = None) -> WaypointExpert:
     """The scripted expert for ``task_env``'s task, set up for its current episode.
 
-    ``misplace`` (Stack tasks only) sets the first placement that far beside the bottom cube.
+    ``miss`` is the (x, y) offset of a deliberate first miss: Stack's expert lets the cube go
+    that far beside the bottom one, and Sort's goes down that far beside the object.
     """
-    if misplace is not None and task_env.spec.name not in MISTAKE_TASKS:
-        raise ValueError(
-            f"only {' and '.join(MISTAKE_TASKS)} can misplace, not {task_env.spec.name}"
-        )
+    if miss is not None and task_env.spec.name not in MISTAKE_TASKS:
+        raise ValueError(f"only {', '.join(MISTAKE_TASKS)} can miss, not {task_env.spec.name}")
     if task_env.spec.name.startswith("sort"):
-        return SortExpert(task_env)
-    return CubeExpert(task_env, misplace)
+        return SortExpert(task_env, miss)
+    return CubeExpert(task_env, miss)

@@ -47,8 +47,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=float,
         default=0.0,
         metavar="P",
-        help="share of demos (stack, stack_dist) whose expert first lets go 3-7 cm beside the "
-        "bottom cube and then recovers; training learns the recovery, not the miss (default 0)",
+        help="share of demos whose expert first misses 3-7 cm beside its target and then "
+        "recovers (stack tasks: the placement; sort tasks: the grasp); training learns the "
+        "recovery, not the miss (default 0)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the run report as JSON")

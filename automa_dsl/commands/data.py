@@ -54,6 +54,7 @@ def run_info(args: argparse.Namespace) -> int:
     if summary["mistakes"]:
         print(
             f"  collected with mistakes {summary['mistakes']:g}: that share of demos first lets "
-            "go beside the goal, then recovers; training skips the miss (`labels/imitate`)"
+            "go or grasps beside its target, then recovers; training skips the miss "
+            "(`labels/imitate`)"
         )
     return 0

@@ -1,4 +1,4 @@
-"""Demos with a deliberate miss: the Stack expert lets go beside the cube, then recovers."""
+"""Demos with a deliberate miss: Stack lets go beside the cube, Sort grasps beside the object."""
 
 from __future__ import annotations
 
@@ -92,12 +92,42 @@ def test_training_leaves_out_the_miss(missed_stack: Path) -> None:
         assert len(value) == len(samples), name
 
 
-def test_only_stack_experts_miss_on_purpose(tmp_path: Path) -> None:
-    with pytest.raises(DatasetError, match="only the stack and stack_dist experts"):
+@pytest.fixture(scope="module")
+def missed_sort(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One 64-px Sort demo whose expert misses its first grasp."""
+    out = tmp_path_factory.mktemp("mistakes") / "sort.hdf5"
+    collect(CollectConfig(task="sort", out=out, demos=1, image_size=64, seed=4, mistakes=1.0))
+    return out
+
+
+def test_the_sort_expert_closes_beside_the_object_then_sorts_it(missed_sort: Path) -> None:
+    with h5py.File(missed_sort, "r") as handle:
+        assert handle["data"].attrs["mistakes"] == 1.0
+        group = handle["data/demo_0"]
+        imitate = group["labels/imitate"][:].astype(bool)
+        grip = group["actions"][:, -1]
+        hand = group["labels/eef_pos"][:]
+        target = group["labels/object_pos"][:, 0]
+    missed = np.flatnonzero(~imitate)
+    assert len(missed) > 0 and missed[0] == 0, "the miss is the first grasp"
+    assert np.array_equal(missed, np.arange(len(missed)))
+    closes = np.flatnonzero((grip[:-1] < 0) & (grip[1:] > 0)) + 1
+    assert len(closes) >= 2 and closes[0] in missed and closes[-1] not in missed
+    # The missed grasp closes on air beside the object and leaves it where it stood.
+    beside = np.hypot(*(hand[closes[0], :2] - target[closes[0], :2]))
+    assert MISPLACE_RANGE_M[0] - 0.01 < beside < MISPLACE_RANGE_M[1] + 0.01
+    assert np.linalg.norm(target[missed[-1]] - target[0]) < 0.005
+    # The recovery starts by opening the empty hand, and ends with the object carried off.
+    assert grip[missed[-1] + 1] < 0
+    assert np.linalg.norm(target[-1, :2] - target[0, :2]) > 0.1
+
+
+def test_only_stack_and_sort_experts_miss_on_purpose(tmp_path: Path) -> None:
+    with pytest.raises(DatasetError, match="only the stack, stack_dist, sort and sort_dist"):
         CollectConfig(task="lift", out=tmp_path / "x.hdf5", demos=1, mistakes=0.5)
     out = str(tmp_path / "x.hdf5")
-    result = run("collect", "sort", "--demos", "1", "--out", out, "--mistakes", "0.5")
-    assert_one_line_error(result, "only the stack and stack_dist experts can miss on purpose")
+    result = run("collect", "lift", "--demos", "1", "--out", out, "--mistakes", "0.5")
+    assert_one_line_error(result, "experts can miss on purpose, not lift")
     result = run("collect", "stack", "--demos", "1", "--out", out, "--mistakes", "2")
     assert_one_line_error(result, "mistakes is a share of episodes in [0, 1]")
     assert not Path(out).exists()
