@@ -32,7 +32,6 @@ from automa_robot.dataset import (
     stored_episodes,
     write_demo_file,
 )
-from automa_robot.experts import MISTAKE_TASKS
 from automa_robot.sim import configure_runtime
 from automa_robot.tasks import DEFAULT_CAMERA, build_env_kwargs, env_class_name
 
@@ -69,11 +68,6 @@ class CollectConfig:
             )
         if not 0.0 <= self.mistakes <= 1.0:
             raise DatasetError(f"mistakes is a share of episodes in [0, 1], got {self.mistakes}")
-        if self.mistakes > 0 and self.task not in MISTAKE_TASKS:
-            raise DatasetError(
-                f"only the {', '.join(MISTAKE_TASKS[:-1])} and {MISTAKE_TASKS[-1]} experts can "
-                f"miss on purpose, not {self.task}; drop --mistakes"
-            )
 
 
 @dataclass

@@ -99,6 +99,26 @@ class WaypointExpert:
         for _ in range(steps):
             yield self.action_towards(target, yaw)
 
+    def miss_grasp(
+        self, beside: np.ndarray, low_z: float, high_z: float, yaw: float, close_steps: int
+    ) -> Iterator[Action]:
+        """Go down at ``beside`` (x, y), close on nothing and rise: a cloned policy's miss.
+
+        The hand goes down only to ``low_z``, above the object's top, so whichever side it
+        misses on it closes on air rather than knocking the object over. Only the opening of
+        the empty hand that follows is learnt: it is the first step of the recovery.
+        """
+        self.imitate = False
+        self.grip = OPEN
+        yield from self.move(np.array([beside[0], beside[1], high_z]), yaw, tol=0.015)
+        yield from self.move(np.array([beside[0], beside[1], low_z]), yaw, tol=0.007, max_steps=60)
+        yield from self.hold(self.eef_pos(), yaw, CLOSED, close_steps)
+        up = self.eef_pos()
+        up[2] = high_z
+        yield from self.move(up, yaw, tol=0.02, max_steps=60)
+        self.imitate = True
+        yield from self.hold(self.eef_pos(), yaw, OPEN, 8)
+
     def plan(self) -> Iterator[Action]:
         """The whole episode as a stream of actions; ends when the script is done."""
         raise NotImplementedError
@@ -115,10 +135,13 @@ class CubeExpert(WaypointExpert):
     carry_height = 0.12
     attempts = 3
 
-    def __init__(self, task_env: TaskEnv, misplace: np.ndarray | None = None) -> None:
+    def __init__(self, task_env: TaskEnv, miss: np.ndarray | None = None) -> None:
         super().__init__(task_env)
-        # Stack only: the (x, y) offset in metres of a deliberately missed first placement.
-        self.misplace = misplace
+        # The (x, y) offset in metres of a deliberate first miss: Lift's grasp goes down that
+        # far beside the cube, Stack's placement lets go that far beside the bottom one.
+        lifting = self.env.success_mode == "lift"
+        self.misgrasp = miss if lifting else None
+        self.misplace = None if lifting else miss
 
     def cube_yaw(self, index: int) -> float:
         """The grasp yaw for cube ``index`` nearest the hand's home yaw."""
@@ -146,6 +169,13 @@ class CubeExpert(WaypointExpert):
             yield from self.hold(self.eef_pos() + [0, 0, 0.03], yaw, OPEN, 8)
 
     def plan(self) -> Iterator[Action]:
+        if self.misgrasp is not None:
+            pos = self.env.cube_pos(0)
+            top = pos[2] + self.env.half_sizes[0]
+            beside = pos[:2] + self.misgrasp
+            yield from self.miss_grasp(
+                beside, top + 0.02, pos[2] + self.hover, self.cube_yaw(0), 10
+            )
         yield from self.pick(0)
         if self.env.success_mode == "lift":
             yield from self.hold(self.eef_pos(), self._current_yaw(), CLOSED, 5)
@@ -212,32 +242,14 @@ class SortExpert(WaypointExpert):
         pulled[:2] = self.base[:2] + offset * REACH / distance
         return pulled
 
-    def miss_grasp(self, offset: np.ndarray) -> Iterator[Action]:
-        """Go down beside the object, close on nothing and rise: a cloned policy's miss.
-
-        The hand stops above the object's top, so whichever side it misses on, it closes on
-        air rather than knocking the object over, and the retry starts from a real miss.
-        """
-        self.imitate = False
-        pos = self.env.object_pos(self.target)
-        yaw = self.grasp_yaw()
-        beside = pos[:2] + offset
-        self.grip = OPEN
-        yield from self.move(np.array([beside[0], beside[1], SAFE_Z]), yaw, tol=0.015)
-        low = pos[2] + self.extents[2] + 0.02
-        yield from self.move(np.array([beside[0], beside[1], low]), yaw, tol=0.007, max_steps=60)
-        yield from self.hold(self.eef_pos(), yaw, CLOSED, 12)
-        up = self.eef_pos()
-        up[2] = SAFE_Z
-        yield from self.move(up, yaw, tol=0.02, max_steps=60)
-        # Opening the empty hand is the first step of the recovery, and is learnt.
-        self.imitate = True
-        yield from self.hold(self.eef_pos(), yaw, OPEN, 8)
-
     def pick(self) -> Iterator[Action]:
         """Grasp the object and raise it to the travel height, retrying a miss."""
         if self.misgrasp is not None:
-            yield from self.miss_grasp(self.misgrasp)
+            pos = self.env.object_pos(self.target)
+            top = pos[2] + self.extents[2]
+            yield from self.miss_grasp(
+                pos[:2] + self.misgrasp, top + 0.02, SAFE_Z, self.grasp_yaw(), 12
+            )
         for _ in range(self.attempts):
             pos = self.env.object_pos(self.target)
             yaw = self.grasp_yaw()
@@ -270,18 +282,12 @@ class SortExpert(WaypointExpert):
         yield from self.move(above, yaw, tol=0.02, max_steps=40)
 
 
-# Whose expert can miss on purpose: Stack's its first placement, Sort's its first grasp.
-MISTAKE_TASKS = ("stack", "stack_dist", "sort", "sort_dist")
-
-
 def make_expert(task_env: TaskEnv, miss: np.ndarray | None = None) -> WaypointExpert:
     """The scripted expert for ``task_env``'s task, set up for its current episode.
 
     ``miss`` is the (x, y) offset of a deliberate first miss: Stack's expert lets the cube go
-    that far beside the bottom one, and Sort's goes down that far beside the object.
+    that far beside the bottom one, and Lift's and Sort's go down that far beside the object.
     """
-    if miss is not None and task_env.spec.name not in MISTAKE_TASKS:
-        raise ValueError(f"only {', '.join(MISTAKE_TASKS)} can miss, not {task_env.spec.name}")
     if task_env.spec.name.startswith("sort"):
         return SortExpert(task_env, miss)
     return CubeExpert(task_env, miss)

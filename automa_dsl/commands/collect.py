@@ -48,8 +48,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=0.0,
         metavar="P",
         help="share of demos whose expert first misses 3-7 cm beside its target and then "
-        "recovers (stack tasks: the placement; sort tasks: the grasp); training learns the "
-        "recovery, not the miss (default 0)",
+        "recovers (stack tasks: the placement; lift and sort tasks: the grasp); training "
+        "learns the recovery, not the miss (default 0)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the run report as JSON")

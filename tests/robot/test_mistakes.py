@@ -92,16 +92,17 @@ def test_training_leaves_out_the_miss(missed_stack: Path) -> None:
         assert len(value) == len(samples), name
 
 
-@pytest.fixture(scope="module")
-def missed_sort(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """One 64-px Sort demo whose expert misses its first grasp."""
-    out = tmp_path_factory.mktemp("mistakes") / "sort.hdf5"
-    collect(CollectConfig(task="sort", out=out, demos=1, image_size=64, seed=4, mistakes=1.0))
+@pytest.fixture(scope="module", params=["lift", "sort"])
+def missed_grasp(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One 64-px demo whose expert misses its first grasp."""
+    out = tmp_path_factory.mktemp("mistakes") / f"{request.param}.hdf5"
+    config = CollectConfig(task=request.param, out=out, demos=1, image_size=64, seed=4, mistakes=1)
+    collect(config)
     return out
 
 
-def test_the_sort_expert_closes_beside_the_object_then_sorts_it(missed_sort: Path) -> None:
-    with h5py.File(missed_sort, "r") as handle:
+def test_the_expert_closes_beside_the_object_then_grasps_it(missed_grasp: Path) -> None:
+    with h5py.File(missed_grasp, "r") as handle:
         assert handle["data"].attrs["mistakes"] == 1.0
         group = handle["data/demo_0"]
         imitate = group["labels/imitate"][:].astype(bool)
@@ -117,17 +118,15 @@ def test_the_sort_expert_closes_beside_the_object_then_sorts_it(missed_sort: Pat
     beside = np.hypot(*(hand[closes[0], :2] - target[closes[0], :2]))
     assert MISPLACE_RANGE_M[0] - 0.01 < beside < MISPLACE_RANGE_M[1] + 0.01
     assert np.linalg.norm(target[missed[-1]] - target[0]) < 0.005
-    # The recovery starts by opening the empty hand, and ends with the object carried off.
+    # The recovery starts by opening the empty hand, and ends with the object taken away.
     assert grip[missed[-1] + 1] < 0
-    assert np.linalg.norm(target[-1, :2] - target[0, :2]) > 0.1
+    assert np.linalg.norm(target[-1] - target[0]) > 0.03
 
 
-def test_only_stack_and_sort_experts_miss_on_purpose(tmp_path: Path) -> None:
-    with pytest.raises(DatasetError, match="only the stack, stack_dist, sort and sort_dist"):
-        CollectConfig(task="lift", out=tmp_path / "x.hdf5", demos=1, mistakes=0.5)
+def test_a_share_of_misses_outside_zero_to_one_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(DatasetError, match="mistakes is a share of episodes"):
+        CollectConfig(task="lift", out=tmp_path / "x.hdf5", demos=1, mistakes=-0.1)
     out = str(tmp_path / "x.hdf5")
-    result = run("collect", "lift", "--demos", "1", "--out", out, "--mistakes", "0.5")
-    assert_one_line_error(result, "experts can miss on purpose, not lift")
     result = run("collect", "stack", "--demos", "1", "--out", out, "--mistakes", "2")
     assert_one_line_error(result, "mistakes is a share of episodes in [0, 1]")
     assert not Path(out).exists()
