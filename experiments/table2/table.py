@@ -5,7 +5,9 @@ config_ files): `eval_stack_image-bc-300demos.json`. The dataset suffix names it
 `collect_<task>[-<dataset>].json`, which gives the demo count. The main rows are the three
 methods on each task's main dataset (`MAIN_DATA`); every other run follows as a labelled
 variant. With `--stages` it prints how far each run's trials got instead (the runs whose
-evaluation logs score stages).
+evaluation logs score stages), and with `--inspect` the paper's Table III: each run's module
+accuracy and errors on its held-out demos (`automa inspect`, the `inspect_` files).
+`--readme README.md` rewrites all three tables where they stand in the README.
 """
 
 from __future__ import annotations
@@ -182,8 +184,72 @@ def stages_table() -> str:
     return "\n".join(rows)
 
 
+def _categories(report: dict) -> str:
+    cells = []
+    for name, score in report["category"].items():
+        # One class is right by construction; against several, the majority is the bar.
+        # Reports written before `inspect` counted classes give the accuracy alone.
+        classes = score.get("classes")
+        bar = {None: "", 1: " (one class)"}.get(
+            classes, f" (majority {score.get('majority', 0):.0%})"
+        )
+        cells.append(f"{name} {score['accuracy']:.0%}{bar}")
+    return ", ".join(cells) or "-"
+
+
+def _errors(scores: dict, unit: str) -> str:
+    cells = [
+        f"{name} {s[f'mean_{unit}']:.2f} ± {s[f'sd_{unit}']:.2f} {unit}"
+        for name, s in scores.items()
+    ]
+    return ", ".join(cells) or "-"
+
+
+def inspect_table() -> str:
+    """Table III: each run's modules on its held-out demos, from `automa inspect`."""
+    rows = [
+        "| run | task | language modules (accuracy) | localisers (pixel error) | end-effector |",
+        "|---|---|---|---|---|",
+    ]
+    for task, run, _, label, _, _ in _labelled_runs():
+        report = _read(LOGS / f"inspect_{task}_{run}.json")
+        if report is None:
+            continue
+        rows.append(
+            f"| {label} | {task} | {_categories(report)} | {_errors(report['point2d'], 'px')} | "
+            f"{_errors(report['end_effector'], 'cm')} |"
+        )
+    return "\n".join(rows)
+
+
+TABLES = {"--stages": stages_table, "--inspect": inspect_table}
+
+
+def update_readme(path: Path) -> None:
+    """Rewrite every table of this script in ``path`` in place, found by its header row."""
+    lines = path.read_text().splitlines()
+    for make in (results_table, stages_table, inspect_table):
+        table = make().splitlines()
+        if table[0] not in lines:
+            sys.exit(f"{path}: no table with the header {table[0]!r}; paste `table.py` output once")
+        start = lines.index(table[0])
+        end = start
+        while end < len(lines) and lines[end].startswith("|"):
+            end += 1
+        lines[start:end] = table
+    temporary = path.with_name(path.name + ".tmp")
+    temporary.write_text("\n".join(lines) + "\n")
+    temporary.replace(path)
+
+
 def main() -> None:
-    print(stages_table() if sys.argv[1:] == ["--stages"] else results_table())
+    flags = sys.argv[1:]
+    if len(flags) == 2 and flags[0] == "--readme":
+        update_readme(Path(flags[1]))
+        return
+    if len(flags) > 1 or (flags and flags[0] not in TABLES):
+        sys.exit(f"usage: table.py [{' | '.join(TABLES)} | --readme README.md]")
+    print(TABLES[flags[0]]() if flags else results_table())
 
 
 if __name__ == "__main__":
