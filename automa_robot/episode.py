@@ -120,7 +120,7 @@ NOISE_STREAM = 0x6E6F  # keeps the noise independent of the scene the episode se
 MISTAKE_STREAM = 0x6D69  # and the mistakes independent of both
 # How far beside its target (the bottom cube, or the object to grasp) a deliberate miss
 # goes: the misses trained policies make.
-MISPLACE_RANGE_M = (0.03, 0.07)
+MISS_RANGE_M = (0.03, 0.07)
 
 
 class ActionNoise:
@@ -145,13 +145,13 @@ class ActionNoise:
         return noisy
 
 
-def draw_misplace(seed: int, mistakes: float) -> np.ndarray | None:
+def draw_miss(seed: int, mistakes: float) -> np.ndarray | None:
     """With probability ``mistakes``, the (x, y) offset of an episode's deliberate miss."""
     rng = np.random.default_rng([seed, MISTAKE_STREAM])
     if mistakes <= 0 or rng.random() >= mistakes:
         return None
     angle = rng.uniform(0.0, 2 * np.pi)
-    radius = rng.uniform(*MISPLACE_RANGE_M)
+    radius = rng.uniform(*MISS_RANGE_M)
     return radius * np.array([np.cos(angle), np.sin(angle)])
 
 
@@ -162,14 +162,14 @@ def run_episode(
 
     With ``action_noise`` (the drift's standard deviation, in action units) the simulator
     steps a perturbed action while ``actions`` keeps the expert's own; ``executed_actions``
-    holds what was stepped. With ``mistakes`` (a probability; Stack and Sort tasks) the
-    expert first lets go beside the bottom cube (Stack) or closes on nothing beside the
-    object (Sort) and then recovers; ``labels/imitate`` is 0 on the steps
-    of the miss, which training leaves out.
+    holds what was stepped. With ``mistakes`` (a probability) the expert first lets go
+    beside the bottom cube (Stack) or closes on nothing beside the object (Lift, Sort), and
+    then recovers; ``labels/imitate`` is 0 on the steps of the miss, which training leaves
+    out.
     """
     episode = task_env.reset(seed)
     recorder = _Recorder(task_env)
-    expert = make_expert(task_env, draw_misplace(seed, mistakes))
+    expert = make_expert(task_env, draw_miss(seed, mistakes))
     noise = ActionNoise(action_noise, seed) if action_noise > 0 else None
     obs = task_env.last_obs
     for step, action in enumerate(expert.actions()):

@@ -11,7 +11,7 @@ import pytest
 from automa_dsl.loader import load
 from automa_robot.collect import CollectConfig, collect
 from automa_robot.dataset import DatasetError
-from automa_robot.episode import MISPLACE_RANGE_M, draw_misplace
+from automa_robot.episode import MISS_RANGE_M, draw_miss
 from automa_robot.policy_data import DemoRecord, RobotSource
 from compiler.lower import lower
 from tests.robot.test_cli_errors import assert_one_line_error, run
@@ -19,14 +19,14 @@ from tests.train.conftest import ROOT
 
 
 def test_the_share_of_misses_and_their_distance() -> None:
-    assert all(draw_misplace(seed, 0.0) is None for seed in range(50))
-    offsets = [draw_misplace(seed, 1.0) for seed in range(50)]
+    assert all(draw_miss(seed, 0.0) is None for seed in range(50))
+    offsets = [draw_miss(seed, 1.0) for seed in range(50)]
     radii = np.array([np.hypot(*offset) for offset in offsets if offset is not None])
     assert len(radii) == 50
-    assert np.all((radii >= MISPLACE_RANGE_M[0]) & (radii <= MISPLACE_RANGE_M[1]))
-    half = [draw_misplace(seed, 0.5) is not None for seed in range(400)]
+    assert np.all((radii >= MISS_RANGE_M[0]) & (radii <= MISS_RANGE_M[1]))
+    half = [draw_miss(seed, 0.5) is not None for seed in range(400)]
     assert 0.4 < np.mean(half) < 0.6
-    assert np.array_equal(draw_misplace(11, 1.0), draw_misplace(11, 1.0))
+    assert np.array_equal(draw_miss(11, 1.0), draw_miss(11, 1.0))
 
 
 def record_with(imitate: list[int] | None) -> DemoRecord:
@@ -116,7 +116,7 @@ def test_the_expert_closes_beside_the_object_then_grasps_it(missed_grasp: Path) 
     assert len(closes) >= 2 and closes[0] in missed and closes[-1] not in missed
     # The missed grasp closes on air beside the object and leaves it where it stood.
     beside = np.hypot(*(hand[closes[0], :2] - target[closes[0], :2]))
-    assert MISPLACE_RANGE_M[0] - 0.01 < beside < MISPLACE_RANGE_M[1] + 0.01
+    assert MISS_RANGE_M[0] - 0.01 < beside < MISS_RANGE_M[1] + 0.01
     assert np.linalg.norm(target[missed[-1]] - target[0]) < 0.005
     # The recovery starts by opening the empty hand, and ends with the object taken away.
     assert grip[missed[-1] + 1] < 0
