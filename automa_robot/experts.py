@@ -244,12 +244,6 @@ class SortExpert(WaypointExpert):
 
     def pick(self) -> Iterator[Action]:
         """Grasp the object and raise it to the travel height, retrying a miss."""
-        if self.misgrasp is not None:
-            pos = self.env.object_pos(self.target)
-            top = pos[2] + self.extents[2]
-            yield from self.miss_grasp(
-                pos[:2] + self.misgrasp, top + 0.02, SAFE_Z, self.grasp_yaw(), 12
-            )
         for _ in range(self.attempts):
             pos = self.env.object_pos(self.target)
             yaw = self.grasp_yaw()
@@ -268,6 +262,12 @@ class SortExpert(WaypointExpert):
             yield from self.hold(self.eef_pos(), yaw, OPEN, 8)
 
     def plan(self) -> Iterator[Action]:
+        if self.misgrasp is not None:
+            pos = self.env.object_pos(self.target)
+            top = pos[2] + self.extents[2]
+            yield from self.miss_grasp(
+                pos[:2] + self.misgrasp, top + 0.02, SAFE_Z, self.grasp_yaw(), 12
+            )
         yield from self.pick()
         yaw = self._current_yaw()
         goal = self.within_reach(self.env.target_bin_pos())

@@ -190,9 +190,12 @@ def _categories(report: dict) -> str:
         # One class is right by construction; against several, the majority is the bar.
         # Reports written before `inspect` counted classes give the accuracy alone.
         classes = score.get("classes")
-        bar = {None: "", 1: " (one class)"}.get(
-            classes, f" (majority {score.get('majority', 0):.0%})"
-        )
+        if classes is None:
+            bar = ""
+        elif classes == 1:
+            bar = " (one class)"
+        else:
+            bar = f" (majority {score['majority']:.0%})"
         cells.append(f"{name} {score['accuracy']:.0%}{bar}")
     return ", ".join(cells) or "-"
 
