@@ -302,9 +302,12 @@ class Trial:
     policy_id: str | None = None  # the checkpoint file's sha256 prefix: which policy ran it
     # How far it got (automa_robot.stages); None in logs written before stages were scored.
     stage: str | None = None
-    closest_cm: float | None = None  # the hand's nearest approach to the named object
+    closest_cm: float | None = None  # the hand's nearest approach to the named object's centre
     lift_cm: float | None = None  # the named object's greatest height above its start
     goal_cm: float | None = None  # nearest it came to its goal while lifted, seen from above
+    # The hand's nearest approach to the object's box, which `reached` is scored on; None in
+    # logs scored by the distance to the object's centre alone.
+    gap_cm: float | None = None
 
 
 @dataclass
@@ -455,8 +458,7 @@ def run_trial(
         policy.act(task_env.last_obs, episode.instruction, task_env, attention=True)
         _worker["warm"] = True
     policy.reset()
-    # object_points()[0] is the object the instruction names, in every task.
-    tracker = StageTracker(task_env.object_points()[0], task_env.goal_point() is not None)
+    tracker = StageTracker(task_env.named_object_box().centre, task_env.goal_point() is not None)
     limit = max_steps or task_env.spec.max_steps
     image_key = f"{task_env.camera}_image"
     frames: list[np.ndarray] = []
@@ -480,7 +482,7 @@ def run_trial(
         task_env.step(action)
         success = task_env.success()
         tracker.observe(
-            grip_position(task_env), task_env.object_points()[0], task_env.goal_point(), success
+            grip_position(task_env), task_env.named_object_box(), task_env.goal_point(), success
         )
         if success:
             break
@@ -511,6 +513,7 @@ def run_trial(
         round(tracker.closest_m * 100.0, 2),
         round(tracker.highest_lift_m * 100.0, 2),
         round(tracker.nearest_goal_m * 100.0, 2) if math.isfinite(tracker.nearest_goal_m) else None,
+        round(tracker.nearest_gap_m * 100.0, 2),
     )
     return trial, frames
 

@@ -17,9 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# The hand's grip site within this distance of the object's centre: it is at the object.
-# A 5 cm cube's centre is 2.5 cm from its faces; Sort's objects are up to 10 cm long.
-REACH_M = 0.04
+# The hand's grip site within this distance of the object's box: it is at the object. On
+# Lift's 4 cm cube that is 4 cm from the centre, the rule the cube tasks were scored by
+# before the box was measured; a grip site between the fingers of a grasp is inside the box.
+REACH_M = 0.02
 # The object's centre this far above where it lay at the start: it is off the table.
 LIFT_M = 0.03
 # A lifted object's centre this near its goal's, seen from above: it is over the goal. A
@@ -28,13 +29,34 @@ OVER_GOAL_M = 0.04
 STAGES = ("reached", "lifted", "carried", "success")
 
 
+@dataclass(frozen=True)
+class Box:
+    """An object's collision box in the world: centre (3,), rotation (3, 3), half sizes (3,)."""
+
+    centre: np.ndarray
+    rotation: np.ndarray  # columns are the box's axes in world coordinates
+    half_extents: np.ndarray
+
+    @classmethod
+    def point(cls, centre: np.ndarray) -> Box:
+        """A box of no size at ``centre``: its gap is the distance to the centre."""
+        return cls(np.asarray(centre, dtype=np.float64), np.eye(3), np.zeros(3))
+
+    def gap(self, point: np.ndarray) -> float:
+        """Distance from ``point`` (3,) to the box's surface; 0 inside it."""
+        local = self.rotation.T @ (np.asarray(point[:3], dtype=np.float64) - self.centre)
+        outside = np.maximum(np.abs(local) - self.half_extents, 0.0)
+        return float(np.linalg.norm(outside))
+
+
 @dataclass
 class StageTracker:
     """The stages one trial has reached so far, from the hand and the named object's poses."""
 
     start: np.ndarray  # the named object's centre (3,) when the trial began
     has_goal: bool = True  # False for Lift, where being lifted is the task
-    closest_m: float = float("inf")
+    closest_m: float = float("inf")  # to the object's centre
+    nearest_gap_m: float = float("inf")  # to the object's box: what `reached` is scored on
     highest_lift_m: float = 0.0
     nearest_goal_m: float = float("inf")  # while lifted, seen from above
     succeeded: bool = False
@@ -42,18 +64,19 @@ class StageTracker:
     def observe(
         self,
         hand: np.ndarray,
-        target: np.ndarray,
+        target: Box,
         goal: np.ndarray | None = None,
         success: bool = False,
     ) -> None:
-        """Take one step's hand grip site (3,), object centre (3,), goal (3,) and success."""
-        target = np.asarray(target, dtype=np.float64)
-        distance = float(np.linalg.norm(np.asarray(hand[:3]) - target[:3]))
+        """Take one step's hand grip site (3,), object box, goal (3,) and success."""
+        centre = np.asarray(target.centre, dtype=np.float64)
+        distance = float(np.linalg.norm(np.asarray(hand[:3]) - centre))
         self.closest_m = min(self.closest_m, distance)
-        lift = float(target[2] - self.start[2])
+        self.nearest_gap_m = min(self.nearest_gap_m, target.gap(hand))
+        lift = float(centre[2] - self.start[2])
         self.highest_lift_m = max(self.highest_lift_m, lift)
         if goal is not None and lift >= LIFT_M:
-            offset = float(np.linalg.norm(target[:2] - np.asarray(goal[:2], dtype=np.float64)))
+            offset = float(np.linalg.norm(centre[:2] - np.asarray(goal[:2], dtype=np.float64)))
             self.nearest_goal_m = min(self.nearest_goal_m, offset)
         self.succeeded = self.succeeded or success
 
@@ -66,7 +89,7 @@ class StageTracker:
             return "carried"
         if self.highest_lift_m >= LIFT_M:
             return "lifted"
-        if self.closest_m <= REACH_M:
+        if self.nearest_gap_m <= REACH_M:
             return "reached"
         return "none"
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from automa_robot.palette import PALETTE, TARGET_COLOURS, rgba
 from automa_robot.sim import apply_fast_render, configure_runtime, controller_config
+from automa_robot.stages import Box
 
 DEFAULT_ROBOT = "Panda"
 DEFAULT_CAMERA = "agentview"
@@ -177,6 +178,24 @@ class TaskEnv:
         """Where the named object must go (Stack's bottom cube, Sort's bin); None for Lift."""
         goal = self._episode().goal
         return None if goal is None else self._point(goal)
+
+    def named_object_box(self) -> Box:
+        """The collision box of the object the instruction names, where it is now."""
+        name = self._episode().object_names[0]
+        data, model = self.env.sim.data, self.env.sim.model
+        if self.spec.name.startswith("sort"):
+            obj = self.env.objects[SORT_OBJECTS.index(name)]
+            geom = model.geom_name2id(obj.contact_geoms[0])
+            rotation = np.array(data.geom_xmat[geom]).reshape(3, 3)
+            # A mesh's box is offset inside the geom's own frame.
+            offset, half_extents = np.array(model.geom_aabb[geom][:3]), model.geom_aabb[geom][3:]
+            centre = np.array(data.geom_xpos[geom]) + rotation @ offset
+            return Box(centre, rotation, np.array(half_extents))
+        cube = self._episode().extra["cube_of"][name]
+        body = self.env.cube_body_ids[cube]
+        rotation = np.array(data.body_xmat[body]).reshape(3, 3)
+        half_size = self.env.half_sizes[cube]
+        return Box(self.env.cube_pos(cube), rotation, np.full(3, half_size))
 
     def object_root_bodies(self) -> list[int | None]:
         """Body id of each labelled object (bin 2's body for the target compartment)."""

@@ -168,8 +168,8 @@ def results_table() -> str:
 def stages_table() -> str:
     """How far the trials got (`automa eval`'s stages), for the runs whose logs score them."""
     rows = [
-        "| method | task | trials | reached | lifted | carried | success |",
-        "|---|---|---|---|---|---|---|",
+        "| method | task | trials | reached | lifted | carried | success | reached by |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for task, run, _, label, _, _ in _labelled_runs():
         evaluation = _read(LOGS / f"eval_{task}_{run}.json")
@@ -180,8 +180,18 @@ def stages_table() -> str:
             str(stages[name]) if name in stages else "-"
             for name in ("reached", "lifted", "carried", "success")
         ]
+        cells.append(_reach_rule(LOGS / f"eval_{task}_{run}.jsonl"))
         rows.append(f"| {label} | {task} | {stages['scored']} | " + " | ".join(cells) + " |")
     return "\n".join(rows)
+
+
+def _reach_rule(trial_log: Path) -> str:
+    """How the log scored `reached`: near the object's box, or (older logs) its centre."""
+    if trial_log.exists():
+        for line in trial_log.read_text().splitlines():
+            if line.strip() and json.loads(line).get("gap_cm") is not None:
+                return "box, 2 cm"
+    return "centre, 4 cm"
 
 
 def _categories(report: dict) -> str:

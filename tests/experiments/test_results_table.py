@@ -50,12 +50,18 @@ def test_each_table_has_the_run_labelled_by_its_variant(table: ModuleType) -> No
         "5.0 min | 128 px | 6.1 |"
     )
     assert table.stages_table().splitlines()[2] == (
-        "| AutoMA, action chunks of 10 | lift | 100 | 100 | 97 | - | 95 |"
+        "| AutoMA, action chunks of 10 | lift | 100 | 100 | 97 | - | 95 | centre, 4 cm |"
     )
     assert table.inspect_table().splitlines()[2] == (
         "| AutoMA, action chunks of 10 | lift | Object 100% (one class) | "
         "RedLoc 1.14 ± 0.84 px | Arm 0.20 ± 0.11 cm |"
     )
+
+
+def test_a_trial_log_with_box_gaps_is_marked_as_scored_by_the_box(table: ModuleType) -> None:
+    trial = {"trial": 0, "success": True, "stage": "success", "closest_cm": 3.1, "gap_cm": 0.0}
+    (table.LOGS / "eval_lift_automa-chunk10.jsonl").write_text(json.dumps(trial) + "\n")
+    assert table.stages_table().splitlines()[2].endswith("| 95 | box, 2 cm |")
 
 
 def test_the_readme_tables_are_rewritten_where_they_stand(

@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from automa_robot.stages import LIFT_M, OVER_GOAL_M, REACH_M, STAGES, StageTracker, stage_counts
+from automa_robot.stages import (
+    LIFT_M,
+    OVER_GOAL_M,
+    REACH_M,
+    STAGES,
+    Box,
+    StageTracker,
+    stage_counts,
+)
 
 START = np.array([0.0, 0.0, 0.82])
 GOAL = START + [0.20, 0.0, 0.0]
@@ -14,39 +22,60 @@ UP = np.array([0.0, 0.0, LIFT_M * 2])
 
 def test_stages_follow_the_furthest_step() -> None:
     tracker = StageTracker(START)
-    tracker.observe(START + [0.0, 0.0, 0.20], START)
+    tracker.observe(START + [0.0, 0.0, 0.20], Box.point(START))
     assert tracker.stage == "none"
-    tracker.observe(START + [0.0, 0.0, REACH_M * 0.5], START)
+    tracker.observe(START + [0.0, 0.0, REACH_M * 0.5], Box.point(START))
     assert tracker.stage == "reached"
     # Going away again does not undo a stage.
-    tracker.observe(START + [0.0, 0.0, 0.20], START)
+    tracker.observe(START + [0.0, 0.0, 0.20], Box.point(START))
     assert tracker.stage == "reached"
-    tracker.observe(START + UP, START + UP, GOAL)
+    tracker.observe(START + UP, Box.point(START + UP), GOAL)
     assert tracker.stage == "lifted"
     # Dropped back onto the table: it was lifted all the same.
-    tracker.observe(START + [0.0, 0.0, 0.05], START, GOAL)
+    tracker.observe(START + [0.0, 0.0, 0.05], Box.point(START), GOAL)
     assert tracker.stage == "lifted"
     assert tracker.highest_lift_m == pytest.approx(LIFT_M * 2)
     # Over the goal on the table does not count: only a lifted object is carried.
-    tracker.observe(GOAL + [0.0, 0.0, 0.05], GOAL, GOAL)
+    tracker.observe(GOAL + [0.0, 0.0, 0.05], Box.point(GOAL), GOAL)
     assert tracker.stage == "lifted"
-    tracker.observe(GOAL + UP, GOAL + UP + [OVER_GOAL_M * 0.5, 0, 0], GOAL)
+    tracker.observe(GOAL + UP, Box.point(GOAL + UP + [OVER_GOAL_M * 0.5, 0, 0]), GOAL)
     assert tracker.stage == "carried"
     assert tracker.nearest_goal_m == pytest.approx(OVER_GOAL_M * 0.5)
-    tracker.observe(GOAL, GOAL + UP, GOAL, success=True)
+    tracker.observe(GOAL, Box.point(GOAL + UP), GOAL, success=True)
     assert tracker.stage == "success" and tracker.closest_m == pytest.approx(0.0)
 
 
 def test_without_a_goal_a_lift_is_as_far_as_a_failure_gets() -> None:
     tracker = StageTracker(START, has_goal=False)
-    tracker.observe(START + UP, START + UP, None)
+    tracker.observe(START + UP, Box.point(START + UP), None)
     assert tracker.stage == "lifted"
 
 
 def test_a_push_along_the_table_is_not_a_lift() -> None:
     tracker = StageTracker(START)
-    tracker.observe(START + [0.05, 0.0, 0.0], START + [0.10, 0.0, 0.005])
+    tracker.observe(START + [0.05, 0.0, 0.0], Box.point(START + [0.10, 0.0, 0.005]))
     assert tracker.stage == "none"
+
+
+def test_the_gap_is_to_the_box_surface_along_its_own_axes() -> None:
+    # A 2 x 10 x 30 cm box turned a quarter turn about z: its long side lies along world x.
+    quarter = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    box = Box(START, quarter, np.array([0.01, 0.05, 0.15]))
+    assert box.gap(START + [0.04, 0.0, 0.10]) == 0.0
+    assert box.gap(START + [0.0, 0.04, 0.0]) == pytest.approx(0.03)
+    assert box.gap(START + [0.08, 0.0, 0.19]) == pytest.approx(np.hypot(0.03, 0.04))
+    assert Box.point(START).gap(START + [0.0, 0.03, 0.04]) == pytest.approx(0.05)
+
+
+def test_a_hand_near_the_box_but_far_from_the_centre_has_reached_it() -> None:
+    tracker = StageTracker(START)
+    tall = Box(START, np.eye(3), np.array([0.02, 0.02, 0.07]))
+    tracker.observe(START + [0.0, 0.0, 0.05], tall)
+    assert tracker.stage == "reached" and tracker.closest_m == pytest.approx(0.05)
+    small = Box(START, np.eye(3), np.full(3, 0.01))
+    far = StageTracker(START)
+    far.observe(START + [0.0, 0.0, 0.035], small)
+    assert far.stage == "none"
 
 
 def test_counts_are_cumulative_and_skip_unscored_trials() -> None:
@@ -66,12 +95,12 @@ def _track(task: str, seed: int, steps_after_lift: int | None) -> StageTracker:
     task_env = TaskEnv(task, image_size=64)
     try:
         task_env.reset(seed)
-        tracker = StageTracker(task_env.object_points()[0])
+        tracker = StageTracker(task_env.named_object_box().centre)
         lifted_at = None
         for step, action in enumerate(make_expert(task_env).actions()):
             task_env.step(action)
             success = task_env.success()
-            target = task_env.object_points()[0]
+            target = task_env.named_object_box()
             tracker.observe(grip_position(task_env), target, task_env.goal_point(), success)
             if success:
                 break
@@ -88,7 +117,7 @@ def _track(task: str, seed: int, steps_after_lift: int | None) -> StageTracker:
 def test_the_expert_gets_through_every_stage_on_the_simulator() -> None:
     tracker = _track("stack", seed=3, steps_after_lift=None)
     assert tracker.stage == "success"
-    assert tracker.closest_m <= REACH_M and tracker.highest_lift_m >= LIFT_M
+    assert tracker.nearest_gap_m <= REACH_M and tracker.highest_lift_m >= LIFT_M
     assert tracker.nearest_goal_m <= OVER_GOAL_M
 
 
@@ -104,6 +133,15 @@ def test_the_sort_expert_carries_its_object_over_the_goal(task: str) -> None:
     # The goal is the named object's own compartment, with or without distractors.
     tracker = _track(task, seed=4, steps_after_lift=None)
     assert tracker.stage == "success" and tracker.nearest_goal_m <= OVER_GOAL_M
+
+
+def test_the_sort_expert_grips_a_tall_carton_inside_its_box_far_from_its_centre() -> None:
+    # Seed 11 names the milk carton, 14 cm tall: the fingers close 3 cm above its centre,
+    # farther than a cube's faces are from the cube's.
+    tracker = _track("sort", seed=11, steps_after_lift=0)
+    assert tracker.stage == "lifted"
+    assert tracker.nearest_gap_m == pytest.approx(0.0, abs=0.002)
+    assert tracker.closest_m > 0.025
 
 
 @pytest.mark.parametrize("task", ["lift", "stack", "stack_dist", "sort", "sort_dist"])
@@ -126,11 +164,11 @@ def test_a_hand_that_never_moves_reaches_nothing() -> None:
     task_env = TaskEnv("sort", image_size=64)
     try:
         task_env.reset(5)
-        tracker = StageTracker(task_env.object_points()[0])
+        tracker = StageTracker(task_env.named_object_box().centre)
         for _ in range(10):
             task_env.step(np.zeros(task_env.env.action_spec[0].shape))
-            target = task_env.object_points()[0]
+            target = task_env.named_object_box()
             tracker.observe(grip_position(task_env), target, task_env.goal_point())
     finally:
         task_env.close()
-    assert tracker.stage == "none" and tracker.closest_m > REACH_M
+    assert tracker.stage == "none" and tracker.nearest_gap_m > REACH_M
