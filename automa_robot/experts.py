@@ -37,6 +37,11 @@ def wrap_half(angle: float) -> float:
     return (angle + np.pi / 2) % np.pi - np.pi / 2
 
 
+# A move with a stall check ends when the hand has come less than its ``stall_m`` nearer the
+# target over this many steps.
+STALL_STEPS = 3
+
+
 class WaypointExpert:
     """Servo the eef site through waypoints; subclasses script the task as a generator."""
 
@@ -85,12 +90,27 @@ class WaypointExpert:
         return action
 
     def move(
-        self, target: np.ndarray, yaw: float, tol: float = 0.01, max_steps: int = 80
+        self,
+        target: np.ndarray,
+        yaw: float,
+        tol: float = 0.01,
+        max_steps: int = 80,
+        stall_m: float | None = None,
     ) -> Iterator[Action]:
-        """Servo until within ``tol`` metres of ``target`` (or ``max_steps`` pass)."""
+        """Servo until within ``tol`` metres of ``target`` (or ``max_steps`` pass).
+
+        With ``stall_m`` it also stops once the hand has come less than that nearer the
+        target over the last ``STALL_STEPS`` steps: it rests against something short of it.
+        """
+        distances: list[float] = []
         for _ in range(max_steps):
-            if np.linalg.norm(target - self.eef_pos()) < tol:
+            distance = float(np.linalg.norm(target - self.eef_pos()))
+            if distance < tol:
                 return
+            distances.append(distance)
+            if stall_m is not None and len(distances) > STALL_STEPS:
+                if distances[-1 - STALL_STEPS] - distance < stall_m:
+                    return
             yield self.action_towards(target, yaw)
 
     def hold(self, target: np.ndarray, yaw: float, grip: float, steps: int) -> Iterator[Action]:
@@ -252,7 +272,12 @@ class SortExpert(WaypointExpert):
             grip_z = pos[2] + min(0.0, height - 0.04) * 0.5
             self.grip = OPEN
             yield from self.move(np.array([pos[0], pos[1], SAFE_Z]), yaw, tol=0.015)
-            yield from self.move(np.array([pos[0], pos[1], grip_z]), yaw, tol=0.007, max_steps=60)
+            # The hand comes to rest on a tall object's top (the milk carton's, the cereal
+            # box's) short of grip_z. Closing as it stops, not when the move times out some
+            # 40 still steps later, leaves a policy a close it can see the cue for.
+            yield from self.move(
+                np.array([pos[0], pos[1], grip_z]), yaw, tol=0.007, max_steps=60, stall_m=0.0015
+            )
             yield from self.hold(self.eef_pos(), yaw, CLOSED, 12)
             up = self.eef_pos()
             up[2] = SAFE_Z
