@@ -40,6 +40,7 @@ DEMO_SUFFIXES = (
     "-300demos-homeyaw",
     "-300demos-noise10",
     "-300demos-mistakes50",
+    "-300demos-mistakes50-stopclose",
 )
 # How a row on another collection of as many demos as the main rows is told apart.
 SAME_SIZE = {
@@ -51,6 +52,9 @@ EXPERTS = {
     "-300demos-homeyaw": "expert turns only to a narrow side (94a7d29)",
     "-300demos-noise10": "collected with --action-noise 0.1",
     "-300demos-mistakes50": "collected with --mistakes 0.5",
+    "-300demos-mistakes50-stopclose": (
+        "collected with --mistakes 0.5, expert closes when it stops (69d4f4c)"
+    ),
 }
 # Variants (same steps as the main runs unless they say so), in the order they are listed.
 VARIANTS = {
