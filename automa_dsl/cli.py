@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import importlib
+import os
 import pkgutil
 import sys
 from collections.abc import Sequence
@@ -41,8 +43,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def report_native_crashes() -> None:
+    """Print the Python stack to stderr if the process dies in native code (a segfault)."""
+    # A crash inside MuJoCo, EGL or HDF5 otherwise ends the run with exit 139 and no word of
+    # where it was. Spawned workers start a fresh interpreter; the variable enables it there.
+    try:
+        faulthandler.enable()
+    except (OSError, ValueError, AttributeError):
+        pass  # stderr is no file here (captured by a caller): there is nowhere to print to
+    os.environ.setdefault("PYTHONFAULTHANDLER", "1")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI and return its exit status."""
+    report_native_crashes()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "handler", None):
