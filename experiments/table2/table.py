@@ -41,6 +41,7 @@ DEMO_SUFFIXES = (
     "-300demos-noise10",
     "-300demos-mistakes50",
     "-300demos-mistakes50-stopclose",
+    "-300demos-mistakes50-stopclose-224px",
 )
 # How a row on another collection of as many demos as the main rows is told apart.
 SAME_SIZE = {
@@ -55,7 +56,12 @@ EXPERTS = {
     "-300demos-mistakes50-stopclose": (
         "collected with --mistakes 0.5, expert closes when it stops (69d4f4c)"
     ),
+    "-300demos-mistakes50-stopclose-224px": (
+        "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), 224-px images"
+    ),
 }
+# Image size of a collection, where it is not 128 px.
+IMAGE_SIZES = {"-300demos-mistakes50-stopclose-224px": 224}
 # Variants (same steps as the main runs unless they say so), in the order they are listed.
 VARIANTS = {
     "": "",
@@ -105,10 +111,12 @@ def _row(task: str, run: str, label: str, paper: int, demos: int | None) -> str 
     if evaluation is None or train is None:
         return None
     low, high = evaluation["wilson_95"]
+    parts = _split(run)
+    image = IMAGE_SIZES.get(parts[2], 128) if parts else 128
     return (
         f"| {label} | {task} | {evaluation['success_rate']:.0%} ({low:.0%}-{high:.0%}) | "
         f"{evaluation['trials']} | {paper}% | {demos if demos else '?'} | "
-        f"{train['steps']} | {train['seconds'] / 60:.1f} min | 128 px | "
+        f"{train['steps']} | {train['seconds'] / 60:.1f} min | {image} px | "
         f"{evaluation['policy_ms_per_step']:.1f} |"
     )
 
