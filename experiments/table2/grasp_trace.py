@@ -1,0 +1,151 @@
+"""Where a Sort policy's hand is when it first closes, and how far off its localiser was then.
+
+    python experiments/table2/grasp_trace.py CKPT EVAL_LOG OUT.json [--trials N]
+
+Runs the checkpoint again on the first N failed and the first N successful trials of an
+evaluation log (the same episode seeds) and records, at the first close command:
+- *gap*: the hand's distance (cm) to the named object's collision box, 0 inside it;
+- *turn*: the angle (degrees, -90..90) between the hand's closing axis and the box's narrow
+  horizontal side; a parallel gripper closes the same at +-180, and a box wider than the
+  8 cm opening (the cereal box's 10 cm side) cannot be gripped near +-90;
+- *held*: whether both finger pads touched the object before the hand opened again;
+- *pixel error*: the localiser's point against the object's projected centre, at the close
+  and over the 20 steps before it, with the centimetres one pixel spans there.
+A rollout here is not the evaluation's own step for step (another process, another thread
+count; a closed loop amplifies the last float digit), so a logged failure can succeed here;
+rows are grouped by what happened here. Prints one line per trial and a summary by group.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+from typing import Any
+
+import numpy as np
+
+TRACE_STEPS = 400  # the first close comes within ~100 steps; retries follow
+BEFORE_STEPS = 20
+
+
+def _turn_degrees(hand_rotation: np.ndarray, box: Any) -> float:
+    half = box.half_extents
+    narrow = box.rotation[:, 0] if half[0] <= half[1] else box.rotation[:, 1]
+    closing = hand_rotation[:, 0]
+    angle = np.degrees(np.arctan2(closing[1], closing[0]) - np.arctan2(narrow[1], narrow[0]))
+    return float((angle + 90.0) % 180.0 - 90.0)
+
+
+def trace_trial(policy: Any, task_env: Any, seed: int) -> dict[str, Any]:
+    """One rollout on ``seed``: the first close and what led up to it."""
+    from automa_robot.experts import SortExpert
+    from automa_robot.projection import CameraProjector
+    from automa_robot.rollout import grip_position
+
+    episode = task_env.reset(seed)
+    policy.reset()
+    expert = SortExpert(task_env)  # for its geometry and grasp test only; it does not act
+    size = task_env.image_size
+    projector = CameraProjector(task_env.env, task_env.camera, size, size)
+    localiser = policy.localisers[0]
+    errors: list[float] = []
+    first: dict[str, Any] | None = None
+    held = False
+    success = False
+    for step in range(min(TRACE_STEPS, task_env.spec.max_steps)):
+        action, extras = policy.act(task_env.last_obs, episode.instruction, task_env, True)
+        centre = task_env.object_points()[0]
+        truth = projector.project(centre[None])[0]
+        errors.append(float(np.linalg.norm(np.asarray(extras["points"][localiser]) - truth)))
+        closing = bool(action[-1] > 0)
+        if first is None and closing:
+            box = task_env.named_object_box()
+            beside = projector.project((centre + np.array([0.01, 0.0, 0.0]))[None])[0]
+            first = {
+                "step": step,
+                "gap_cm": round(box.gap(grip_position(task_env)) * 100.0, 2),
+                "turn_deg": round(_turn_degrees(expert.eef_rot(), box), 1),
+                "pixel_error": round(errors[-1], 2),
+                "pixel_error_before": round(float(np.mean(errors[-BEFORE_STEPS:])), 2),
+                "cm_per_pixel": round(1.0 / float(np.linalg.norm(beside - truth)), 2),
+            }
+        if first is not None and "opened_at" not in first and closing and not held:
+            held = expert.grasping(expert.obj)
+        if first is not None and not closing and step > first["step"]:
+            first.setdefault("opened_at", step)
+        task_env.step(action)
+        if task_env.success():
+            success = True
+            break
+    return {
+        "seed": seed,
+        "object": episode.object_names[0],
+        "success_here": success,
+        "first_close": first,
+        "held": held,
+    }
+
+
+def summarise(rows: list[dict[str, Any]]) -> list[str]:
+    """Median gap, pixel error and turn at the first close, for failures and successes here."""
+    lines = []
+    for label, wanted in (("failed here", False), ("succeeded here", True)):
+        group = [r for r in rows if r["success_here"] == wanted and r["first_close"]]
+        if not group:
+            continue
+        closes = [r["first_close"] for r in group]
+        cereal = [r["first_close"]["turn_deg"] for r in group if "cereal" in r["object"].lower()]
+        held = sum(r["held"] for r in group)
+        lines.append(
+            f"{label}: {len(group)} trials, held at the first close {held}, "
+            f"off the object (gap > 0.5 cm) {sum(c['gap_cm'] > 0.5 for c in closes)}, "
+            f"pixel error at the close {statistics.median(c['pixel_error'] for c in closes):.2f} "
+            f"(20 steps before {statistics.median(c['pixel_error_before'] for c in closes):.2f}), "
+            f"{statistics.median(c['cm_per_pixel'] for c in closes):.2f} cm/px; cereal turns "
+            + (", ".join(f"{t:+.0f}" for t in cereal) or "none")
+        )
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Trace the trials, write OUT.json atomically and print the summary."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("checkpoint")
+    parser.add_argument("eval_log")
+    parser.add_argument("out")
+    parser.add_argument("--trials", type=int, default=16, help="failures and successes each")
+    args = parser.parse_args(argv)
+
+    import torch
+
+    from automa_robot.rollout import Policy
+    from automa_robot.tasks import TaskEnv
+
+    torch.set_num_threads(1)
+    with open(args.eval_log) as handle:
+        logged = [json.loads(line) for line in handle if line.strip()]
+    seeds = [t["seed"] for t in logged if not t["success"]][: args.trials]
+    seeds += [t["seed"] for t in logged if t["success"]][: args.trials]
+    policy = Policy.load(args.checkpoint)
+    size = int(policy.details.get("image_size", 128))
+    task = policy.details.get("task", "sort")
+    task_env = TaskEnv(task, "Panda", size, policy.details.get("camera", "agentview"))
+    rows = []
+    for seed in seeds:
+        row = trace_trial(policy, task_env, seed)
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    temp = f"{args.out}.tmp"
+    with open(temp, "w") as handle:
+        json.dump({"checkpoint": args.checkpoint, "trials": rows}, handle, indent=1)
+    os.replace(temp, args.out)
+    for line in summarise(rows):
+        print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
