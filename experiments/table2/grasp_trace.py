@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import sys
 from typing import Any
@@ -121,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import torch
 
+    from automa_dsl.files import atomic_write_text
     from automa_robot.rollout import Policy
     from automa_robot.tasks import TaskEnv
 
@@ -138,10 +138,9 @@ def main(argv: list[str] | None = None) -> int:
         row = trace_trial(policy, task_env, seed)
         rows.append(row)
         print(json.dumps(row), flush=True)
-    temp = f"{args.out}.tmp"
-    with open(temp, "w") as handle:
-        json.dump({"checkpoint": args.checkpoint, "trials": rows}, handle, indent=1)
-    os.replace(temp, args.out)
+    atomic_write_text(
+        args.out, json.dumps({"checkpoint": args.checkpoint, "trials": rows}, indent=1)
+    )
     for line in summarise(rows):
         print(line)
     return 0
