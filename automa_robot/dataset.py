@@ -71,7 +71,8 @@ def _fsync_path(path: Path) -> None:
         os.fsync(handle.fileno())
 
 
-def _temp_beside(path: Path, suffix: str) -> Path:
+def temp_beside(path: Path, suffix: str) -> Path:
+    """A new empty file beside ``path`` to build a replacement in, with plain-open permissions."""
     handle, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     os.close(handle)
     # mkstemp makes the file private; give it the permissions a plain open() would.
@@ -99,7 +100,7 @@ def write_demo_file(path: Path, demo: Demo, meta: DatasetMeta) -> None:
     """Write one demo as a complete single-demo dataset at ``path``, atomically."""
     import h5py
 
-    temp = _temp_beside(path, ".tmp")
+    temp = temp_beside(path, ".tmp")
     try:
         with h5py.File(temp, "w") as handle:
             data = handle.create_group("data")
@@ -180,7 +181,7 @@ def merge_parts(out: Path, parts: Iterable[Path], meta: DatasetMeta, limit: int)
     import h5py
 
     parts = list(parts)
-    temp = _temp_beside(out, ".merge")
+    temp = temp_beside(out, ".merge")
     try:
         if out.exists():
             shutil.copyfile(out, temp)

@@ -6,8 +6,10 @@ normalisation stats, how each input was bound) and validation metrics.
 
 Bindings (what each of the plan's inputs reads, recorded in the checkpoint):
 - a text input reads the demo's instruction;
-- an image input reads the dataset's camera image (`obs/<camera>_image`), resized to
-  the input's size when the two differ (pixel labels are scaled with it);
+- an image input reads `obs/<Name>_image` when the dataset has it (a camera added with
+  `automa data add-camera`, such as `robot0_eye_in_hand`), else the dataset's own camera
+  image (`obs/<camera>_image`), resized to the input's size when the two differ (pixel
+  labels, which are in the dataset camera's pixels, are scaled with it);
 - a vector input reads `obs/<Name>` when the dataset has it, else `obs/robot0_eef_pose`
   for a 7-wide input, else the one observation of its width.
 
@@ -111,12 +113,15 @@ def bind_inputs(
         if kind == "text":
             inputs[item.name] = "instruction"
         elif kind == "image":
-            if image_key not in obs_keys:
+            if f"{item.name}_image" in obs_keys:
+                inputs[item.name] = f"{item.name}_image"
+            elif image_key not in obs_keys:
                 raise PolicyDataError(
                     f"input `{item.name}` is an image, but the dataset has no `obs/{image_key}`; "
                     "collect it with a camera (automa collect --image 128)"
                 )
-            inputs[item.name] = image_key
+            else:
+                inputs[item.name] = image_key
             size = (item.type.height, item.type.width)  # type: ignore[union-attr]
             if size != (image, image):
                 resize[item.name] = size
@@ -136,6 +141,15 @@ def bind_inputs(
                         f"({found}); name the input after the observation it reads"
                     )
                 inputs[item.name] = same[0]
+    on_camera = [
+        i.name for i in plan.inputs if i.type.kind == "image" and inputs[i.name] == image_key
+    ]
+    if len(on_camera) > 1:
+        raise PolicyDataError(
+            f"image inputs {', '.join(f'`{n}`' for n in on_camera)} would all read "
+            f"`obs/{image_key}`; name each further input after the camera it reads "
+            "(`obs/<Name>_image`), adding it with `automa data add-camera` if the dataset lacks it"
+        )
     return Bindings(inputs, image, resize)
 
 

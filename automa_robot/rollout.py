@@ -93,6 +93,15 @@ class Policy:
         self.ensemble = ChunkEnsemble(self.horizon)
         self._torch = torch
 
+    def extra_cameras(self) -> tuple[str, ...]:
+        """The cameras besides the dataset's own that the policy's image inputs read."""
+        primary = f"{self.details.get('camera', 'agentview')}_image"
+        return tuple(
+            self.bindings[item.name].removesuffix("_image")
+            for item in self.plan.inputs
+            if item.type.kind == "image" and self.bindings[item.name] != primary
+        )
+
     def reset(self) -> None:
         """Start a new episode: drop the action chunks of the last one."""
         self.ensemble.reset()
@@ -434,7 +443,15 @@ def refuse_overwrite(path: str | os.PathLike[str]) -> None:
         )
 
 
-def _init(checkpoint: str, task: str, robot: str, image: int, camera: str, threads: int) -> None:
+def _init(
+    checkpoint: str,
+    task: str,
+    robot: str,
+    image: int,
+    camera: str,
+    threads: int,
+    extra_cameras: tuple[str, ...] = (),
+) -> None:
     import torch
 
     from automa_robot.tasks import TaskEnv
@@ -443,7 +460,7 @@ def _init(checkpoint: str, task: str, robot: str, image: int, camera: str, threa
     _worker["policy"] = Policy.load(checkpoint)
     _worker["policy_id"] = policy_id(checkpoint)
     _worker["warm"] = False
-    _worker["env"] = TaskEnv(task, robot, image, camera)
+    _worker["env"] = TaskEnv(task, robot, image, camera, extra_cameras=extra_cameras)
 
 
 def run_trial(
@@ -557,6 +574,7 @@ def evaluate_policy(
     robot = robot or details.get("robot", "Panda")
     image = int(details.get("image_size", 128))
     camera = details.get("camera", "agentview")
+    extra_cameras = policy.extra_cameras()
     exclude = {int(s) for s in details.get("demo_seeds", [])}
     seeds = trial_seeds(trials, seed, exclude)
     with_video = (
@@ -600,7 +618,7 @@ def evaluate_policy(
 
     try:
         if workers <= 1:
-            _init(checkpoint, task, robot, image, camera, threads)
+            _init(checkpoint, task, robot, image, camera, threads, extra_cameras)
             try:
                 for job in jobs:
                     trial, frames = run_trial(*job)
@@ -619,7 +637,7 @@ def evaluate_policy(
                 workers,
                 mp_context=context,
                 initializer=_init,
-                initargs=(checkpoint, task, robot, image, camera, per),
+                initargs=(checkpoint, task, robot, image, camera, per, extra_cameras),
             ) as pool:
                 for trial, _ in pool.map(_pool_trial, jobs):
                     record(trial)

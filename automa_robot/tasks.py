@@ -124,13 +124,17 @@ class TaskEnv:
         image_size: int = 128,
         camera: str = DEFAULT_CAMERA,
         fast_render: bool = True,
+        extra_cameras: tuple[str, ...] = (),
     ) -> None:
         configure_runtime()
         self.spec = task_spec(task)
         self.robot = robot
         self.camera = camera
+        self.extra_cameras = tuple(c for c in dict.fromkeys(extra_cameras) if c != camera)
         self.image_size = image_size
-        self.env_kwargs = build_env_kwargs(self.spec.name, robot, image_size, camera, fast_render)
+        self.env_kwargs = build_env_kwargs(
+            self.spec.name, robot, image_size, camera, fast_render, self.extra_cameras
+        )
         self.env = _make_env(self.spec.name, self.env_kwargs)
         if fast_render:
             apply_fast_render(self.env)
@@ -229,9 +233,18 @@ class TaskEnv:
 
 
 def build_env_kwargs(
-    task: str, robot: str, image_size: int, camera: str = DEFAULT_CAMERA, fast_render: bool = True
+    task: str,
+    robot: str,
+    image_size: int,
+    camera: str = DEFAULT_CAMERA,
+    fast_render: bool = True,
+    extra_cameras: tuple[str, ...] = (),
 ) -> dict[str, Any]:
-    """The keyword arguments the task's robosuite env class is constructed with."""
+    """The keyword arguments the task's robosuite env class is constructed with.
+
+    ``camera`` is the one pixel labels are projected into; ``extra_cameras`` (the wrist
+    camera, say) are rendered at the same size beside it.
+    """
     uses_camera = image_size > 0
     return {
         "robots": robot,
@@ -239,7 +252,7 @@ def build_env_kwargs(
         "has_renderer": False,
         "has_offscreen_renderer": uses_camera,
         "use_camera_obs": uses_camera,
-        "camera_names": camera,
+        "camera_names": [camera, *extra_cameras] if extra_cameras else camera,
         "camera_heights": max(image_size, 1),
         "camera_widths": max(image_size, 1),
         "ignore_done": True,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 from automa_dsl.cli import CommandError
 
@@ -17,6 +18,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     info.add_argument("file", type=Path)
     info.add_argument("--json", action="store_true", help="print as JSON")
     info.set_defaults(handler=run_info)
+    camera = actions.add_parser(
+        "add-camera",
+        help="render another camera's images into a dataset from its stored states",
+        description="Every demo keeps its simulator state per step, so a camera that was not "
+        "recorded (e.g. the wrist camera robot0_eye_in_hand) can be rendered afterwards, "
+        "without running the expert again. The dataset's own camera is rendered again at a "
+        "few steps and must match the stored frames. An image input named after the camera "
+        "(`input robot0_eye_in_hand : image(...)`) reads the new frames.",
+    )
+    camera.add_argument("file", type=Path)
+    camera.add_argument("--camera", required=True, help="robosuite camera to render")
+    camera.add_argument("--out", type=Path, help="write here instead of replacing FILE")
+    camera.add_argument("--workers", type=int, default=1, help="renderer processes")
+    camera.add_argument("--no-progress", action="store_true", help="no progress bar")
+    camera.add_argument("--json", action="store_true", help="print the report as JSON")
+    camera.set_defaults(handler=run_add_camera)
 
 
 def run_info(args: argparse.Namespace) -> int:
@@ -56,5 +73,42 @@ def run_info(args: argparse.Namespace) -> int:
             f"  collected with mistakes {summary['mistakes']:g}: that share of demos first lets "
             "go or grasps beside its target, then recovers; training skips the miss "
             "(`labels/imitate`)"
+        )
+    return 0
+
+
+def run_add_camera(args: argparse.Namespace) -> int:
+    """Render the camera into the dataset; one-line errors for bad input."""
+    from automa_robot.cameras import add_camera
+    from automa_robot.dataset import DatasetError
+
+    if args.workers < 1:
+        raise CommandError("--workers must be at least 1")
+    bars: list[Any] = []  # made at the first rendered demo, so errors print on a clean line
+    show = not args.no_progress and not args.json
+
+    def progress(done: int, total: int) -> None:
+        if not show:
+            return
+        if not bars:
+            from tqdm import tqdm
+
+            bars.append(tqdm(total=total, unit="demo", desc=args.camera, dynamic_ncols=True))
+        bars[0].n = done
+        bars[0].refresh()
+
+    try:
+        report = add_camera(args.file, args.camera, args.out, args.workers, on_demo=progress)
+    except DatasetError as error:
+        raise CommandError(str(error)) from None
+    finally:
+        for bar in bars:
+            bar.close()
+    if args.json:
+        print(json.dumps(report.as_json(), indent=2))
+    else:
+        print(
+            f"{report.out}: obs/{report.key} for {report.demos} demos ({report.frames} frames); "
+            f"stored frames rendered again within {report.largest_difference:.2f} grey levels"
         )
     return 0

@@ -22,7 +22,7 @@ import h5py
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from automa_robot.dataset import _temp_beside
+from automa_robot.dataset import temp_beside
 
 POSE_KEY = "obs/robot0_eef_pose"  # position, rotation vector, finger opening
 CLOSED = 0.0  # a gripper action above this closes the hand
@@ -46,7 +46,7 @@ def grasp_yaw(actions: np.ndarray, pose: np.ndarray) -> np.ndarray:
 
 def main(source: Path, out: Path) -> None:
     """Copy ``source`` to ``out`` with `labels/grasp_yaw` in every demo."""
-    temp = _temp_beside(out, ".tmp")
+    temp = temp_beside(out, ".tmp")
     try:
         shutil.copyfile(source, temp)
         with h5py.File(temp, "r+") as data_file:

@@ -1,0 +1,237 @@
+"""Render another camera's images into a recorded dataset from its stored simulator states.
+
+robomimic's ``dataset_states_to_obs`` does this for its own files: every demo keeps the
+simulator state of each step (``states``), so a camera that was not recorded can be rendered
+afterwards without running the expert again. Each demo's episode is reset from its seed first,
+since a few things an episode draws (cube colours) live in the model, not the state; the
+dataset's own camera is rendered again at a few steps and compared with the stored frames, so a
+state that does not reproduce its scene is refused instead of written.
+
+The new file is built beside the output and renamed over it, so the source is never touched
+and a kill leaves no half-written dataset.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from automa_robot.dataset import (
+    DatasetError,
+    DatasetMeta,
+    demo_names,
+    open_dataset,
+    read_meta,
+    temp_beside,
+)
+
+# Mean absolute difference (0-255 scale) above which a re-rendered stored frame counts as a
+# different scene. Re-rendering a stored state differs from the recorded frame by < 0.5.
+MAX_FRAME_DIFFERENCE = 2.0
+
+
+@dataclass(frozen=True)
+class CameraJob:
+    """One demo to render: where it is and the episode seed its scene came from."""
+
+    path: str
+    demo: str
+    seed: int
+
+
+@dataclass
+class AddCameraReport:
+    """What ``add_camera`` wrote."""
+
+    source: str
+    out: str
+    camera: str
+    key: str
+    demos: int
+    frames: int
+    largest_difference: float  # over the stored frames re-rendered as a check
+
+    def as_json(self) -> dict[str, Any]:
+        """The report as JSON-able data."""
+        return dict(self.__dict__)
+
+
+def camera_key(camera: str) -> str:
+    """The observation key robosuite (and the dataset) give ``camera``'s images."""
+    return f"{camera}_image"
+
+
+class SceneRenderer:
+    """Renders a task's cameras at stored simulator states (one env, reused across demos)."""
+
+    def __init__(self, meta: DatasetMeta, camera: str) -> None:
+        from automa_robot.tasks import TaskEnv
+
+        self.meta = meta
+        self.camera = camera
+        self.task_env = TaskEnv(meta.task, meta.robot, meta.image_size, meta.camera)
+        names = self.task_env.env.sim.model.camera_names
+        if camera not in names:
+            self.task_env.close()
+            raise DatasetError(
+                f"the {meta.task} scene has no camera {camera!r}; its cameras are "
+                f"{', '.join(names)}"
+            )
+
+    def render(self, camera: str) -> np.ndarray:
+        """``camera``'s image of the current state, row 0 at the top like the stored frames."""
+        size = self.meta.image_size
+        image = self.task_env.env.sim.render(
+            camera_name=camera, width=size, height=size, depth=False
+        )
+        return np.ascontiguousarray(image[::-1])
+
+    def demo_frames(
+        self, states: np.ndarray, seed: int, stored: dict[int, np.ndarray]
+    ) -> tuple[np.ndarray, float]:
+        """The new camera's frames at each state, and how far ``stored`` (step -> frame) is off."""
+        sim = self.task_env.env.sim
+        self.task_env.reset(seed)
+        steps = len(states)
+        frames = np.empty((steps, self.meta.image_size, self.meta.image_size, 3), np.uint8)
+        worst = 0.0
+        for step in range(steps):
+            sim.set_state_from_flattened(states[step])
+            sim.forward()
+            frames[step] = self.render(self.camera)
+            if step in stored:
+                again = self.render(self.meta.camera).astype(np.int16)
+                worst = max(worst, float(np.abs(again - stored[step]).mean()))
+        return frames, worst
+
+    def close(self) -> None:
+        """Free the simulator."""
+        self.task_env.close()
+
+
+_worker: dict[str, Any] = {}
+
+
+def _init_worker(meta: DatasetMeta, camera: str) -> None:
+    _worker["renderer"] = SceneRenderer(meta, camera)
+
+
+def _render_job(job: CameraJob) -> tuple[str, np.ndarray, float]:
+    renderer: SceneRenderer = _worker["renderer"]
+    with open_dataset(Path(job.path)) as handle:
+        group = handle["data"][job.demo]
+        states = group["states"][:]
+        stored = group[f"obs/{camera_key(renderer.meta.camera)}"]
+        # The first, middle and last frames: a scene that drifts from its state shows in one.
+        checked = {0, len(states) // 2, len(states) - 1}
+        stored_frames = {step: stored[step].astype(np.int16) for step in checked}
+    frames, worst = renderer.demo_frames(states, job.seed, stored_frames)
+    return job.demo, frames, worst
+
+
+def _rendered(
+    jobs: list[CameraJob], renderer: SceneRenderer, workers: int
+) -> Iterator[tuple[str, np.ndarray, float]]:
+    if workers <= 1:
+        _worker["renderer"] = renderer
+        try:
+            yield from map(_render_job, jobs)
+        finally:
+            _worker.pop("renderer")
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(
+        workers,
+        mp_context=context,
+        initializer=_init_worker,
+        initargs=(renderer.meta, renderer.camera),
+    ) as pool:
+        yield from pool.map(_render_job, jobs)
+
+
+def add_camera(
+    source: Path,
+    camera: str,
+    out: Path | None = None,
+    workers: int = 1,
+    on_demo: Callable[[int, int], None] | None = None,
+) -> AddCameraReport:
+    """Write ``source`` plus ``obs/<camera>_image`` for every step to ``out`` (default: in place).
+
+    Raises DatasetError (one line) for a file that is not a dataset, lacks states or the
+    dataset camera's frames, already holds the camera, or whose states do not reproduce it.
+    """
+    out = out or source
+    key = camera_key(camera)
+    with open_dataset(source) as handle:
+        meta = read_meta(handle)
+        data = handle["data"]
+        names = demo_names(handle)
+        if not names:
+            raise DatasetError(f"{source}: holds no demos; collect some first")
+        stored_key = camera_key(meta.camera)
+        jobs = []
+        for name in names:
+            group = data[name]
+            if "states" not in group or f"obs/{stored_key}" not in group:
+                raise DatasetError(
+                    f"{source}: {name} has no simulator states or no obs/{stored_key}; "
+                    "only datasets from `automa collect --image N` can be rendered again"
+                )
+            if f"obs/{key}" in group:
+                raise DatasetError(f"{source}: {name} already holds obs/{key}; nothing to add")
+            jobs.append(CameraJob(str(source), name, int(group.attrs["seed"])))
+        if meta.image_size <= 0:
+            raise DatasetError(f"{source}: was collected without a camera (--image 0)")
+    # Built before the copy, so an unknown camera is reported at once, not after gigabytes.
+    renderer = SceneRenderer(meta, camera)
+    temp = temp_beside(out, ".camera")
+    frames_written = 0
+    worst = 0.0
+    try:
+        shutil.copyfile(source, temp)
+        import h5py
+
+        with h5py.File(temp, "r+") as handle:
+            data = handle["data"]
+            for done, (name, frames, difference) in enumerate(
+                _rendered(jobs, renderer, workers), start=1
+            ):
+                if difference > MAX_FRAME_DIFFERENCE:
+                    raise DatasetError(
+                        f"{source}: {name}'s stored states do not reproduce its frames "
+                        f"({difference:.1f} grey levels apart); was it collected with another "
+                        "robosuite or automa version? Collect it again with the camera instead"
+                    )
+                worst = max(worst, difference)
+                data[name]["obs"].create_dataset(
+                    key,
+                    data=frames,
+                    compression="gzip",
+                    compression_opts=4,
+                    chunks=(1, *frames.shape[1:]),
+                )
+                frames_written += len(frames)
+                if on_demo is not None:
+                    on_demo(done, len(jobs))
+            cameras = json.loads(data.attrs.get("extra_cameras", "[]"))
+            data.attrs["extra_cameras"] = json.dumps([*cameras, camera])
+        with open(temp, "rb") as written:
+            os.fsync(written.fileno())
+        os.replace(temp, out)
+    finally:
+        renderer.close()
+        temp.unlink(missing_ok=True)
+    return AddCameraReport(
+        str(source), str(out), camera, key, len(jobs), frames_written, round(worst, 3)
+    )
