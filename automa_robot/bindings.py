@@ -1,7 +1,8 @@
 """Check a hierarchy's label bindings against a recorded dataset.
 
 Codes:
-  E501  a field(KEY) (or the action) missing from the dataset, or of the wrong width
+  E501  a field(KEY) (or the action) missing from the dataset, or of the wrong width; pixel
+        labels missing for a detect(MODULE) (on an added camera: its labels/<camera>/)
   E502  a category misses a value seen in the data
   E503  a slot(NAME) that the dataset's demos do not fill
   E504  a detect(MODULE) whose values are not labelled objects of the dataset
@@ -219,6 +220,22 @@ def _check_detect(
                 hint="collect the dataset with a camera (--image)",
             )
         ]
+    images = {item.name for item in hierarchy.inputs if isinstance(item.type, ImageType)}
+    for name in module.source_names:
+        if (
+            name in images
+            and f"obs/{name}_image" in facts.fields
+            and f"labels/{name}/object_uv" not in facts.fields
+        ):
+            return [
+                Diagnostic(
+                    "E501",
+                    f"module `{module.name}`: detect({target}) is in pixels of camera {name}, "
+                    f"whose labels (labels/{name}/object_uv) the dataset lacks",
+                    span,
+                    hint=f"run `automa data add-camera DATASET --camera {name}` to add them",
+                )
+            ]
     unlabelled = sorted(facts.unlabelled.get(source.label.slot, set()))
     if unlabelled:
         return [

@@ -30,6 +30,7 @@ from automa_dsl.model import (
     DetectLabel,
     FieldLabel,
     Hierarchy,
+    ImageType,
     Module,
     SlotLabel,
 )
@@ -67,6 +68,28 @@ def _slot_value(module: Module, slots: dict[str, str], slot: str) -> str:
     return str(slots[slot])
 
 
+def _camera_labels(hierarchy: Hierarchy, module: Module, demo: Any) -> str:
+    """Where ``module``'s pixel labels are: those of the camera its image source reads.
+
+    An image input named after a camera added to the dataset (`automa data add-camera`)
+    reads that camera, and its objects are projected under ``labels/<camera>/``; every other
+    image input reads the dataset's camera, whose labels are ``labels/object_uv``.
+    """
+    images = {item.name for item in hierarchy.inputs if isinstance(item.type, ImageType)}
+    for source in module.sources:
+        if source.name not in images:
+            continue
+        if f"labels/{source.name}/object_uv" in demo:
+            return f"labels/{source.name}/"
+        if f"obs/{source.name}_image" in demo:
+            raise LabelError(
+                f"detect(...) of `{module.name}` is in pixels of camera {source.name}, and the "
+                f"dataset has its frames but not its labels; run `automa data add-camera FILE "
+                f"--camera {source.name}` to add them"
+            )
+    return "labels/"
+
+
 def module_targets(hierarchy: Hierarchy, demo: Any, detector: Any = None) -> dict[str, Target]:
     """Targets for every labelled module of ``hierarchy`` on one demo group."""
     steps = int(demo.attrs["num_samples"])
@@ -96,8 +119,9 @@ def module_targets(hierarchy: Hierarchy, demo: Any, detector: Any = None) -> dic
                 raise LabelError(f"detect({label.module}): {name!r} is not a labelled object")
             if detector is None:
                 k = objects.index(name)
-                uv = np.asarray(demo["labels/object_uv"][:, k], dtype=np.float32)
-                visible = np.asarray(demo["labels/object_visible"][:, k], dtype=bool)
+                prefix = _camera_labels(hierarchy, module, demo)
+                uv = np.asarray(demo[f"{prefix}object_uv"][:, k], dtype=np.float32)
+                visible = np.asarray(demo[f"{prefix}object_visible"][:, k], dtype=bool)
             else:
                 uv, visible = detector.locate(demo, name)
             out[module.name] = Target("detect", uv, visible)

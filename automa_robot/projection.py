@@ -51,20 +51,23 @@ class CameraProjector:
         """Whether each (u, v) falls on a pixel of the image."""
         return in_frame(uv, self.width, self.height)
 
-    def visible(self, points: np.ndarray, bodies: list[int | None]) -> np.ndarray:
+    def visible(
+        self, points: np.ndarray, bodies: list[int | None], see_through: int | None = None
+    ) -> np.ndarray:
         """Per point: in frame and not hidden behind a geom of some other body.
 
         ``bodies[i]`` is the body that point i belongs to (hits on it or its descendants do
-        not occlude), or None for a bare place such as a bin floor.
+        not occlude), or None for a bare place such as a bin floor. Hits on ``see_through``
+        and its descendants do not occlude either.
         """
         uv = self.project(points)
         result = self.in_frame(uv)
         for i, (point, body) in enumerate(zip(points, bodies, strict=True)):
             if result[i]:
-                result[i] = not self._occluded(point, body)
+                result[i] = not self._occluded(point, body, see_through)
         return result
 
-    def _occluded(self, point: np.ndarray, body: int | None) -> bool:
+    def _occluded(self, point: np.ndarray, body: int | None, see_through: int | None) -> bool:
         direction = point - self.camera_pos
         distance = float(np.linalg.norm(direction))
         geom = np.array([-1], dtype=np.int32)
@@ -80,7 +83,10 @@ class CameraProjector:
         )
         if hit < 0 or geom[0] < 0 or hit >= distance - OCCLUSION_SLACK:
             return False
-        return body is None or not self._belongs_to(int(self._geom_body[geom[0]]), body)
+        hit_body = int(self._geom_body[geom[0]])
+        if see_through is not None and self._belongs_to(hit_body, see_through):
+            return False
+        return body is None or not self._belongs_to(hit_body, body)
 
     def _belongs_to(self, body: int, ancestor: int) -> bool:
         while body > 0:

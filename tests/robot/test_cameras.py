@@ -31,7 +31,7 @@ def with_wrist(datasets: dict[str, Path], tmp_path_factory: pytest.TempPathFacto
     out = tmp_path_factory.mktemp("cameras") / "lift-wrist.hdf5"
     report = add_camera(source, WRIST, out)
     assert digest(source) == before, "the source dataset must be left as it was"
-    assert report.demos == 2 and report.key == KEY
+    assert report.demos == 2 and report.key == KEY and report.rendered
     assert report.largest_difference < 2.0
     return out
 
@@ -49,6 +49,83 @@ def test_every_step_gets_the_new_camera_beside_the_old(with_wrist: Path) -> None
             assert np.abs(frames[0].astype(int) - frames[-1]).mean() > 5.0
             assert np.abs(frames[0].astype(int) - agentview[0]).mean() > 5.0
         assert data.attrs["extra_cameras"] == f'["{WRIST}"]'
+
+
+def test_objects_are_labelled_in_the_new_camera_as_it_moves(
+    datasets: dict[str, Path], with_wrist: Path
+) -> None:
+    with open_dataset(with_wrist) as handle, open_dataset(datasets["lift"]) as source:
+        for name in demo_names(handle):
+            group = handle["data"][name]
+            uv = group[f"labels/{WRIST}/object_uv"][:]
+            visible = group[f"labels/{WRIST}/object_visible"][:]
+            steps = int(group.attrs["num_samples"])
+            assert uv.shape == (steps, 1, 2) and visible.shape == (steps, 1)
+            front = source["data"][name]["labels/object_uv"][:]
+            np.testing.assert_array_equal(group["labels/object_uv"][:], front)  # kept as it was
+            # The cube barely moves in the front camera until it is lifted; the wrist camera
+            # travels with the hand, so the cube's pixel there moves as the hand comes down.
+            assert np.abs(uv[0] - uv[steps // 2]).max() > 10.0
+            # Held at the end: in view, between the fingers in the lower half of the frame.
+            size = group[f"obs/{KEY}"].shape[1]
+            assert visible[-1, 0]
+            assert abs(uv[-1, 0, 0] - size / 2) < size / 8 and uv[-1, 0, 1] > size / 2
+
+
+WRIST_LOCALISER = f"""hierarchy lift {{
+  instruction "lift the {{object}} block"
+  input Lang : text(tokens=16)
+  input Image : image(64, patch=16)
+  input {WRIST} : image(64, patch=16)
+  input EE : vector(7)
+  module Object : category(red) <- Lang@label ~ slot(object)
+  module RedLoc : point2d <- Image@label, Object ~ detect(Object)
+  module WristLoc : point2d <- {WRIST}@label, Object ~ detect(Object)
+  module CTRL : action(7) <- RedLoc, WristLoc, EE ~ action
+  output CTRL
+}}
+"""
+
+
+def test_a_localiser_on_the_new_camera_is_labelled_in_its_pixels(with_wrist: Path) -> None:
+    from automa_dsl.loader import analyse_text
+    from automa_robot.labels import module_targets
+
+    hierarchy = analyse_text(WRIST_LOCALISER).hierarchy
+    with open_dataset(with_wrist) as handle:
+        group = handle["data"]["demo_0"]
+        targets = module_targets(hierarchy, group)
+        np.testing.assert_array_equal(targets["RedLoc"].target, group["labels/object_uv"][:, 0])
+        np.testing.assert_array_equal(
+            targets["WristLoc"].target, group[f"labels/{WRIST}/object_uv"][:, 0]
+        )
+        np.testing.assert_array_equal(
+            targets["WristLoc"].mask, group[f"labels/{WRIST}/object_visible"][:, 0]
+        )
+
+
+def test_frames_without_labels_get_the_labels_alone(with_wrist: Path, tmp_path: Path) -> None:
+    from automa_dsl.loader import analyse_text
+    from automa_robot.labels import LabelError, module_targets
+
+    older = tmp_path / "frames-only.hdf5"
+    shutil.copyfile(with_wrist, older)
+    with h5py.File(older, "r+") as handle:
+        for name in handle["data"]:
+            del handle["data"][name]["labels"][WRIST]
+        frames = handle["data/demo_0/obs"][KEY][:]
+    # Front-camera pixels must never stand in for the wrist camera's.
+    hierarchy = analyse_text(WRIST_LOCALISER).hierarchy
+    with open_dataset(older) as handle, pytest.raises(LabelError, match="add-camera"):
+        module_targets(hierarchy, handle["data/demo_0"])
+    report = add_camera(older, WRIST)
+    assert not report.rendered and report.frames == 0
+    with open_dataset(older) as handle, open_dataset(with_wrist) as full:
+        group = handle["data/demo_0"]
+        np.testing.assert_array_equal(group[f"obs/{KEY}"][:], frames)
+        np.testing.assert_allclose(
+            group[f"labels/{WRIST}/object_uv"][:], full[f"data/demo_0/labels/{WRIST}/object_uv"][:]
+        )
 
 
 def test_rendered_frames_equal_what_the_live_env_shows(with_wrist: Path) -> None:
@@ -108,6 +185,6 @@ def test_cli_refuses_an_unknown_camera_and_a_camera_already_there(
     assert "robot0_eye_in_hand" in unknown.stderr  # the error lists the cameras there are
     assert not out.exists()
     again = run("data", "add-camera", str(with_wrist), "--camera", WRIST, "--no-progress")
-    assert_one_line_error(again, f"already holds obs/{KEY}")
+    assert_one_line_error(again, f"already holds obs/{KEY} and its labels")
     missing = run("data", "add-camera", str(tmp_path / "nope.hdf5"), "--camera", WRIST)
     assert_one_line_error(missing, "no such file")
