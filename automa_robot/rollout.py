@@ -185,16 +185,44 @@ class Policy:
             }
         return action, extras
 
+    def localiser_image(self, module: str) -> str:
+        """The image input a localiser attends to."""
+        return next(
+            s
+            for s in self.plan.module(module).sources
+            if s in {i.name for i in self.plan.inputs} and self.plan.input(s).type.kind == "image"
+        )
+
+    def video_frame(
+        self, obs: dict[str, Any], extras: dict[str, Any], caption: str | None = None
+    ) -> np.ndarray | None:
+        """Each camera the policy reads, side by side, with the localisers that attend to it."""
+        panels = []
+        for item in self.plan.inputs:
+            key = self.bindings.get(item.name)
+            if item.type.kind != "image" or key not in obs:
+                continue
+            mine = [m for m in self.localisers if self.localiser_image(m) == item.name]
+            shown = {
+                part: {m: v for m, v in (extras.get(part) or {}).items() if m in mine}
+                for part in ("attention", "points")
+            }
+            panels.append(draw_attention(obs[key], shown))
+        if not panels:
+            return None
+        height = max(panel.shape[0] for panel in panels)
+        panels = [
+            np.pad(p, ((0, height - p.shape[0]), (0, 0), (0, 0)), constant_values=255)
+            for p in panels
+        ]
+        return with_caption(np.concatenate(panels, axis=1), caption)
+
     def attention_map(self, output: Any, module: str) -> np.ndarray | None:
         """A localiser's attention over its image's patches (mean over heads), rows x cols."""
         weights = output.attention.get(module)
         if weights is None:
             return None
-        image = next(
-            self.plan.input(s)
-            for s in self.plan.module(module).sources
-            if s in {i.name for i in self.plan.inputs} and self.plan.input(s).type.kind == "image"
-        )
+        image = self.plan.input(self.localiser_image(module))
         rows, columns = image.type.grid  # type: ignore[union-attr,unused-ignore]
         block = weights[0, :, image.start : image.start + image.count].mean(0)
         return block.reshape(rows, columns).numpy()
@@ -264,12 +292,18 @@ def draw_attention(
         pen.ellipse([x - r - 1, y - r - 1, x + r + 1, y + r + 1], outline=(0, 0, 0), width=2)
         pen.ellipse([x - r, y - r, x + r, y + r], outline=colour, width=2)
         pen.text((x + r + 2, y - r - 2), module, fill=colour)
-    out = np.asarray(image)
-    if caption:
-        band = Image.new("RGB", (out.shape[1], 14), (255, 255, 255))
-        ImageDraw.Draw(band).text((3, 1), caption, fill=(0, 0, 0))
-        out = np.concatenate([np.asarray(band), out], axis=0)
-    return out
+    return with_caption(np.asarray(image), caption)
+
+
+def with_caption(frame: np.ndarray, caption: str | None) -> np.ndarray:
+    """The frame with a white caption band on top (unchanged without a caption)."""
+    from PIL import Image, ImageDraw
+
+    if not caption:
+        return frame
+    band = Image.new("RGB", (frame.shape[1], 14), (255, 255, 255))
+    ImageDraw.Draw(band).text((3, 1), caption, fill=(0, 0, 0))
+    return np.concatenate([np.asarray(band), frame], axis=0)
 
 
 def save_gif(path: Path, frames: list[np.ndarray], fps: int = 10) -> None:
@@ -477,7 +511,6 @@ def run_trial(
     policy.reset()
     tracker = StageTracker(task_env.named_object_box().centre, task_env.goal_point() is not None)
     limit = max_steps or task_env.spec.max_steps
-    image_key = f"{task_env.camera}_image"
     frames: list[np.ndarray] = []
     timings: list[float] = []
     success = False
@@ -490,12 +523,10 @@ def run_trial(
             obs, episode.instruction, task_env, attention=video_dir is not None
         )
         timings.append((time.perf_counter() - started) * 1000.0)
-        if video_dir is not None and image_key in obs:
-            frames.append(
-                draw_attention(
-                    obs[image_key], extras, caption=f"{episode.instruction}  t={steps - 1}"
-                )
-            )
+        if video_dir is not None:
+            frame = policy.video_frame(obs, extras, f"{episode.instruction}  t={steps - 1}")
+            if frame is not None:
+                frames.append(frame)
         task_env.step(action)
         success = task_env.success()
         tracker.observe(
@@ -503,13 +534,12 @@ def run_trial(
         )
         if success:
             break
-    if video_dir is not None and image_key in task_env.last_obs:
-        last = draw_attention(
-            task_env.last_obs[image_key],
-            {},
-            caption=f"{'success' if success else 'failure'} t={steps}",
+    if video_dir is not None:
+        last = policy.video_frame(
+            task_env.last_obs, {}, f"{'success' if success else 'failure'} t={steps}"
         )
-        frames.extend([last] * 5)
+        if last is not None:
+            frames.extend([last] * 5)
     video = None
     if video_dir is not None and frames:
         path = Path(video_dir) / f"trial_{index:03d}_{'ok' if success else 'fail'}.gif"

@@ -79,9 +79,14 @@ VARIANTS = {
     "-6k-chunk10-seed1": "6,000 steps, action chunks of 10, training seed 1",
     "-12k-chunk10": "12,000 steps, action chunks of 10",
     "-6k-chunk10-conv": "6,000 steps, action chunks of 10, conv image stem (conv_stem.toml)",
-    "-6k-chunk10-wrist": "6,000 steps, action chunks of 10, + wrist camera (TASK_chunk10_wrist.hier)",
-    "-6k-chunk10-wrist-seed1": (
-        "6,000 steps, action chunks of 10, + wrist camera (TASK_chunk10_wrist.hier), training seed 1"
+    "-6k-chunk10-wrist": "6,000 steps, action chunks of 10, + wrist camera (*_chunk10_wrist.hier)",
+    "-6k-chunk10-wristloc": (
+        "6,000 steps, action chunks of 10, + wrist camera and a localiser on it "
+        "(*_chunk10_wristloc.hier)"
+    ),
+    "-6k-chunk10-wristloc-seed1": (
+        "6,000 steps, action chunks of 10, + wrist camera and a localiser on it "
+        "(*_chunk10_wristloc.hier), training seed 1"
     ),
 }
 

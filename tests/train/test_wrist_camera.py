@@ -103,10 +103,17 @@ def test_eval_renders_the_camera_the_policy_reads(
         "--log",
         str(log),
         "--quiet",
+        "--video",
+        str(tmp_path / "videos"),
     )
     assert status == 0
     trial = json.loads(log.read_text().splitlines()[0])
     assert trial["steps"] == 3 and trial["policy_ms"] > 0
+    from PIL import Image
+
+    # The video shows both cameras side by side: two 64-px frames drawn at 3x.
+    with Image.open(trial["video"]) as gif:
+        assert gif.size[0] == 2 * 64 * 3
     from automa_robot.rollout import Policy
 
     # What eval builds the env with: the policy reads obs[<camera>_image] at every step.
