@@ -68,8 +68,8 @@ def _slot_value(module: Module, slots: dict[str, str], slot: str) -> str:
     return str(slots[slot])
 
 
-def _camera_labels(hierarchy: Hierarchy, module: Module, demo: Any) -> str:
-    """Where ``module``'s pixel labels are: those of the camera its image source reads.
+def label_camera(hierarchy: Hierarchy, module: Module, demo: Any) -> str | None:
+    """The added camera whose pixels ``module``'s detect label is in; None for the dataset's.
 
     An image input named after a camera added to the dataset (`automa data add-camera`)
     reads that camera, and its objects are projected under ``labels/<camera>/``; every other
@@ -80,14 +80,14 @@ def _camera_labels(hierarchy: Hierarchy, module: Module, demo: Any) -> str:
         if source.name not in images:
             continue
         if f"labels/{source.name}/object_uv" in demo:
-            return f"labels/{source.name}/"
+            return source.name
         if f"obs/{source.name}_image" in demo:
             raise LabelError(
                 f"detect(...) of `{module.name}` is in pixels of camera {source.name}, and the "
                 f"dataset has its frames but not its labels; run `automa data add-camera FILE "
                 f"--camera {source.name}` to add them"
             )
-    return "labels/"
+    return None
 
 
 def module_targets(hierarchy: Hierarchy, demo: Any, detector: Any = None) -> dict[str, Target]:
@@ -119,7 +119,8 @@ def module_targets(hierarchy: Hierarchy, demo: Any, detector: Any = None) -> dic
                 raise LabelError(f"detect({label.module}): {name!r} is not a labelled object")
             if detector is None:
                 k = objects.index(name)
-                prefix = _camera_labels(hierarchy, module, demo)
+                camera = label_camera(hierarchy, module, demo)
+                prefix = "labels/" if camera is None else f"labels/{camera}/"
                 uv = np.asarray(demo[f"{prefix}object_uv"][:, k], dtype=np.float32)
                 visible = np.asarray(demo[f"{prefix}object_visible"][:, k], dtype=bool)
             else:

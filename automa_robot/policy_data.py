@@ -75,6 +75,8 @@ class DemoRecord:
     fields: dict[str, np.ndarray]
     # Per step, whether to learn from it (`labels/imitate`); None means every step.
     imitate: np.ndarray | None = None
+    # As `objects`, in the pixels of each image input that reads an added camera.
+    objects_by_image: dict[str, list[dict[str, tuple[float, float]]]] = field(default_factory=dict)
 
     def kept_rows(self, horizon: int) -> np.ndarray:
         """The steps to train on: those whose action chunk lies wholly outside a deliberate miss."""
@@ -297,12 +299,13 @@ def _record(
     detect_modules: dict[str, Any],
     field_keys: list[str],
 ) -> DemoRecord:
-    from automa_robot.labels import _field
+    from automa_robot.labels import _field, label_camera
 
     steps = int(group.attrs["num_samples"])
     slots = json.loads(group.attrs["slots"])
     observations: dict[str, np.ndarray] = {}
     scale = (1.0, 1.0)
+    scales: dict[str, tuple[float, float]] = {}  # image input -> resize factor (x, y)
     for item in plan.inputs:
         key = bindings.inputs[item.name]
         if item.type.kind == "text":
@@ -313,23 +316,34 @@ def _record(
             if item.name in bindings.resize:
                 height, width = bindings.resize[item.name]
                 scale = (width / array.shape[3], height / array.shape[2])
+                scales[item.name] = scale
                 array = _resize_images(array, (height, width))
             observations[item.name] = array
         else:
             array = array.astype(np.float32)
             observations[item.name] = canonical_pose(array) if key == EEF_POSE_KEY else array
     objects: list[dict[str, tuple[float, float]]] = [{} for _ in range(steps)]
+    objects_by_image: dict[str, list[dict[str, tuple[float, float]]]] = {}
+    images = [item.name for item in plan.inputs if item.type.kind == "image"]
     for module_name, module in detect_modules.items():
         target = targets.get(module_name)
         source = hierarchy.module(module.label.module)
         if target is None or source is None or not isinstance(source.label, SlotLabel):
             continue
         object_name = str(slots[source.label.slot])
+        # Its own image source, else the first image (as the compiler's point2d head scale).
+        image = next((s for s in module.source_names if s in images), images[0] if images else "")
+        camera = label_camera(hierarchy, module, group)
+        table = (
+            objects
+            if camera is None
+            else objects_by_image.setdefault(image, [{} for _ in range(steps)])
+        )
         uv = np.asarray(target.target, dtype=np.float64)
         # Pixel centres at integers: scaling maps centre c of w pixels to (c + .5) s - .5.
-        uv = (uv + 0.5) * np.asarray(scale) - 0.5
+        uv = (uv + 0.5) * np.asarray(scales.get(image, (1.0, 1.0))) - 0.5
         for step in np.flatnonzero(target.mask):
-            objects[step][object_name] = (float(uv[step, 0]), float(uv[step, 1]))
+            table[step][object_name] = (float(uv[step, 0]), float(uv[step, 1]))
     fields = {key: _field(group, key).astype(np.float32).reshape(steps, -1) for key in field_keys}
     for key in pixel_field_keys(plan) & set(fields):
         fields[key] = ((fields[key] + 0.5) * np.asarray(scale, dtype=np.float32) - 0.5).astype(
@@ -347,6 +361,7 @@ def _record(
         objects=objects,
         fields=fields,
         imitate=np.asarray(group[IMITATE_KEY][:], dtype=bool) if IMITATE_KEY in group else None,
+        objects_by_image=objects_by_image,
     )
 
 
@@ -401,6 +416,10 @@ def _concat(records: list[DemoRecord], plan: Plan, stats: dict[str, Stats]) -> D
     )
     actions = ((actions - mean) / std).astype(np.float32)
     objects = [r.objects[step] for r, rows in kept for step in rows]
+    objects_by_image = {
+        image: [r.objects_by_image[image][step] for r, rows in kept for step in rows]
+        for image in records[0].objects_by_image
+    }
     fields = {}
     pixels = pixel_field_keys(plan)
     for key in records[0].fields:
@@ -410,7 +429,9 @@ def _concat(records: list[DemoRecord], plan: Plan, stats: dict[str, Stats]) -> D
             continue
         mean, std = z_parameters(stats[f"field/{key}"])
         fields[key] = ((value - mean) / std).astype(np.float32)
-    return Demos(instructions, observations, actions, objects, fields)
+    return Demos(
+        instructions, observations, actions, objects, fields, objects_by_image=objects_by_image
+    )
 
 
 class RobotSource:

@@ -69,8 +69,11 @@ class Demos:
 
     observations: by input name (images N x 3 x H x W, vectors N x D); text inputs
     read `instructions`. objects: per sample, the pixel location (u, v) of each
-    named object, for `detect(...)` labels. fields: recorded arrays by key, for
-    `field(KEY)`. answers: per `ask("question")`, one answer per sample.
+    named object, for `detect(...)` labels. objects_by_image: the same, by image
+    input, for images from another camera than `objects` is in (a wrist camera); a
+    detect module reads the table of its image source, else `objects`. fields:
+    recorded arrays by key, for `field(KEY)`. answers: per `ask("question")`, one
+    answer per sample.
     """
 
     instructions: list[str]
@@ -79,6 +82,7 @@ class Demos:
     objects: list[dict[str, tuple[float, float]]] | None = None
     fields: dict[str, np.ndarray] = field(default_factory=dict)
     answers: dict[str, list[str]] = field(default_factory=dict)
+    objects_by_image: dict[str, list[dict[str, tuple[float, float]]]] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.instructions)
@@ -160,12 +164,20 @@ class _Resolver:
             return float(u), float(v)
         if isinstance(label, DetectLabel):
             named, _ = self.category(label.module, row)
-            if named is None or self.demos.objects is None:
+            table = self._objects(module)
+            if named is None or table is None:
                 return None
             name = self.heads[label.module].classes[named]
-            location = self.demos.objects[row].get(name)
+            location = table[row].get(name)
             return None if location is None else (float(location[0]), float(location[1]))
         return None
+
+    def _objects(self, module: str) -> list[dict[str, tuple[float, float]]] | None:
+        images = {item.name for item in self.plan.inputs if item.type.kind == "image"}
+        for source in self.plan.module(module).sources:
+            if source in images and source in self.demos.objects_by_image:
+                return self.demos.objects_by_image[source]
+        return self.demos.objects
 
     def _column(self, table: dict, key: str, module: str, what: str):  # noqa: ANN001, ANN202
         if key not in table:

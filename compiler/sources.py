@@ -140,6 +140,10 @@ def fingerprint(demos: Demos) -> str:
     if demos.objects is not None:
         objects = [{k: list(v) for k, v in sorted(row.items())} for row in demos.objects]
         digest.update(json.dumps(objects).encode("utf-8"))
+    # Only when there are any, so that data without other cameras keeps its fingerprint.
+    for image, table in sorted(demos.objects_by_image.items()):
+        rows = [{k: list(v) for k, v in sorted(row.items())} for row in table]
+        digest.update(json.dumps({image: rows}).encode("utf-8"))
     for key in sorted(demos.fields):
         array(f"field/{key}", demos.fields[key])
     digest.update(json.dumps(demos.answers, sort_keys=True, ensure_ascii=False).encode("utf-8"))

@@ -33,6 +33,12 @@ hierarchy lift {{
 """
 
 
+LIFT_WRIST_LOCALISER = LIFT_WRIST.replace(
+    "  module Arm ",
+    f"  module WristLoc : point2d <- {WRIST}@label, Object ~ detect(Object)\n  module Arm ",
+).replace(f"<- RedLoc, Arm, {WRIST} ~ action", "<- RedLoc, WristLoc, Arm ~ action")
+
+
 @pytest.fixture(scope="module")
 def wrist_data(lift_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     from automa_robot.cameras import add_camera
@@ -118,3 +124,36 @@ def test_eval_renders_the_camera_the_policy_reads(
 
     # What eval builds the env with: the policy reads obs[<camera>_image] at every step.
     assert Policy.load(out / "latest.ckpt").extra_cameras() == (WRIST,)
+
+
+def test_two_localisers_of_one_object_get_each_its_own_cameras_pixels(
+    wrist_data: Path, tmp_path: Path
+) -> None:
+    import h5py
+    import numpy as np
+
+    from compiler.batch import make_batch
+
+    path = tmp_path / "lift_wristloc.hier"
+    path.write_text(LIFT_WRIST_LOCALISER)
+    hierarchy = load(path)
+    plan = lower(hierarchy)
+    source = RobotSource(wrist_data, hierarchy, plan, val_fraction=0.0)
+    demos = source.training()
+    with h5py.File(wrist_data, "r") as handle:
+        group = handle["data"][sorted(handle["data"])[0]]
+        front = group["labels/object_uv"][:, 0].astype(np.float64)
+        wrist = group[f"labels/{WRIST}/object_uv"][:, 0].astype(np.float64)
+        seen = group[f"labels/{WRIST}/object_visible"][:, 0]
+    rows = list(range(8))
+    batch = make_batch(plan, demos, rows)
+    # The front camera's labels scaled with its image to 128 px; the wrist ones as they are.
+    np.testing.assert_allclose(
+        batch.labels["RedLoc"].numpy(), (front[:8] + 0.5) * 2 - 0.5, atol=1e-3
+    )
+    present = batch.present["WristLoc"].numpy().astype(bool)
+    np.testing.assert_array_equal(present, seen[:8])
+    np.testing.assert_allclose(
+        batch.labels["WristLoc"].numpy()[present], wrist[:8][present], atol=1e-3
+    )
+    assert np.abs(wrist[:8] - front[:8]).max() > 5.0  # two different cameras' pixels
