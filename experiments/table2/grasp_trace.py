@@ -132,7 +132,13 @@ def main(argv: list[str] | None = None) -> int:
     policy = Policy.load(args.checkpoint)
     size = int(policy.details.get("image_size", 128))
     task = policy.details.get("task", "sort")
-    task_env = TaskEnv(task, "Panda", size, policy.details.get("camera", "agentview"))
+    task_env = TaskEnv(
+        task,
+        "Panda",
+        size,
+        policy.details.get("camera", "agentview"),
+        extra_cameras=policy.extra_cameras(),
+    )
     rows = []
     for seed in seeds:
         row = trace_trial(policy, task_env, seed)
