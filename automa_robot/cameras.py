@@ -33,6 +33,7 @@ from automa_robot.dataset import (
     DatasetError,
     DatasetMeta,
     demo_names,
+    fsync_path,
     open_dataset,
     read_meta,
     temp_beside,
@@ -276,8 +277,7 @@ def add_camera(
             cameras = json.loads(data.attrs.get("extra_cameras", "[]"))
             if camera not in cameras:
                 data.attrs["extra_cameras"] = json.dumps([*cameras, camera])
-        with open(temp, "rb") as written:
-            os.fsync(written.fileno())
+        fsync_path(temp)
         os.replace(temp, out)
     finally:
         renderer.close()

@@ -66,7 +66,8 @@ class DatasetMeta:
         }
 
 
-def _fsync_path(path: Path) -> None:
+def fsync_path(path: Path) -> None:
+    """Flush ``path``'s contents to disk, so a rename after it cannot expose a torn file."""
     with open(path, "rb") as handle:
         os.fsync(handle.fileno())
 
@@ -107,7 +108,7 @@ def write_demo_file(path: Path, demo: Demo, meta: DatasetMeta) -> None:
             data.attrs.update(meta.as_attrs())
             data.attrs["total"] = demo.num_samples
             _write_demo_group(data.create_group("demo_0"), demo)
-        _fsync_path(temp)
+        fsync_path(temp)
         os.replace(temp, path)
     finally:
         temp.unlink(missing_ok=True)
@@ -208,7 +209,7 @@ def merge_parts(out: Path, parts: Iterable[Path], meta: DatasetMeta, limit: int)
                     total += int(group.attrs["num_samples"])
                     count += 1
             data.attrs["total"] = total
-        _fsync_path(temp)
+        fsync_path(temp)
         os.replace(temp, out)
     finally:
         temp.unlink(missing_ok=True)

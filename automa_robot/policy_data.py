@@ -8,8 +8,9 @@ Bindings (what each of the plan's inputs reads, recorded in the checkpoint):
 - a text input reads the demo's instruction;
 - an image input reads `obs/<Name>_image` when the dataset has it (a camera added with
   `automa data add-camera`, such as `robot0_eye_in_hand`), else the dataset's own camera
-  image (`obs/<camera>_image`), resized to the input's size when the two differ (pixel
-  labels, which are in the dataset camera's pixels, are scaled with it);
+  image (`obs/<camera>_image`), resized to the input's size when the two differ. A detect
+  label is in the pixels of the camera its module's image source reads (an added camera's
+  own `labels/<camera>/`), scaled with that image;
 - a vector input reads `obs/<Name>` when the dataset has it, else `obs/robot0_eef_pose`
   for a 7-wide input, else the one observation of its width.
 
