@@ -122,6 +122,7 @@ class _Resolver:
         self.demos = demos
         self.heads = {head.module: head for head in plan.heads}
         self._spans: dict[int, dict[str, Span] | None] = {}
+        self._object_tables: dict[str, list[dict[str, tuple[float, float]]] | None] = {}
 
     def spans(self, row: int) -> dict[str, Span] | None:
         if row not in self._spans:
@@ -173,11 +174,18 @@ class _Resolver:
         return None
 
     def _objects(self, module: str) -> list[dict[str, tuple[float, float]]] | None:
-        images = {item.name for item in self.plan.inputs if item.type.kind == "image"}
-        for source in self.plan.module(module).sources:
-            if source in images and source in self.demos.objects_by_image:
-                return self.demos.objects_by_image[source]
-        return self.demos.objects
+        # Asked once per row; the module's table is the same for every row, so find it once.
+        if module not in self._object_tables:
+            images = {item.name for item in self.plan.inputs if item.type.kind == "image"}
+            self._object_tables[module] = next(
+                (
+                    self.demos.objects_by_image[source]
+                    for source in self.plan.module(module).sources
+                    if source in images and source in self.demos.objects_by_image
+                ),
+                self.demos.objects,
+            )
+        return self._object_tables[module]
 
     def _column(self, table: dict, key: str, module: str, what: str):  # noqa: ANN001, ANN202
         if key not in table:
