@@ -165,6 +165,15 @@ def pixel_field_keys(plan: Plan) -> set[str]:
     }
 
 
+def category_field_keys(plan: Plan) -> set[str]:
+    """The `field(...)` keys that label category modules: class indices, never z-scored."""
+    return {
+        head.supervision.key
+        for head in plan.heads
+        if head.type == "category" and isinstance(head.supervision, FieldLabel)
+    }
+
+
 def _resize_images(images: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """(T, 3, h, w) uint8 -> (T, 3, H, W) uint8 with area/bilinear interpolation."""
     import torch
@@ -422,10 +431,12 @@ def _concat(records: list[DemoRecord], plan: Plan, stats: dict[str, Stats]) -> D
         for image in records[0].objects_by_image
     }
     fields = {}
-    pixels = pixel_field_keys(plan)
+    # Pixels keep their units and a category's field holds class indices; only a vector's
+    # reals are z-scored.
+    raw = pixel_field_keys(plan) | category_field_keys(plan)
     for key in records[0].fields:
         value = np.concatenate([_take(r.fields[key], rows) for r, rows in kept])
-        if key in pixels:
+        if key in raw:
             fields[key] = value.astype(np.float32)
             continue
         mean, std = z_parameters(stats[f"field/{key}"])

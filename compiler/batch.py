@@ -197,6 +197,11 @@ class _Resolver:
 
 
 def _class_index(head: HeadPlan, value: object, module: str, row: int) -> int:
+    # Recorded fields arrive as one-wide float rows; a whole number there is a class index.
+    if isinstance(value, np.ndarray) and value.size == 1:
+        value = value.reshape(()).item()
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
     if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
         if 0 <= int(value) < len(head.classes):
             return int(value)

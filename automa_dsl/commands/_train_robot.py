@@ -90,6 +90,7 @@ def run_robot(args: argparse.Namespace, hierarchy: Hierarchy) -> int:
     from automa_robot.policy_data import PolicyDataError
     from automa_robot.policy_train import Interrupted, train_policy
     from compiler.baselines import BaselineCheckpointError
+    from compiler.batch import DataError
     from compiler.checkpoint import CheckpointError
     from compiler.config import ConfigError
     from compiler.reuse import ReuseError
@@ -127,6 +128,7 @@ def run_robot(args: argparse.Namespace, hierarchy: Hierarchy) -> int:
     except (
         ConfigError,
         PolicyDataError,
+        DataError,
         CheckpointError,
         BaselineCheckpointError,
         ReuseError,
