@@ -12,6 +12,8 @@ Layout (robomimic-compatible):
   data/demo_<i>/labels/object_visible (T, K) bool, in frame and not occluded
   data/demo_<i>/labels/object_pos     (T, K, 3) world metres
   data/demo_<i>/labels/eef_pos, eef_quat (x, y, z, w), eef_uv, eef_visible: the eef site
+  data/demo_<i>/labels/held           (T,) int64, 1 while both finger pads touch the named
+                                      object (read as `category(empty, held) ~ field(held)`)
 Object k of a demo is ``object_names[k]``; slot values name objects (e.g. top = "red").
 """
 

@@ -82,6 +82,9 @@ class _Recorder:
         self._add("obs/robot0_eef_pose", pose)
         points = self.task_env.object_points()
         self._add("labels/object_pos", points.astype(np.float32))
+        # After a close the hand rises whether or not it holds the object; what it does next
+        # (carry, or open and grasp again) turns on this, which the pose shows only faintly.
+        self._add("labels/held", np.int64(self.task_env.named_object_held()))
         if self.projector is not None:
             self._add("labels/object_uv", self.projector.project(points))
             self._add("labels/object_visible", self.projector.visible(points, self.bodies))

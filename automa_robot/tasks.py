@@ -201,6 +201,16 @@ class TaskEnv:
         half_size = self.env.half_sizes[cube]
         return Box(self.env.cube_pos(cube), rotation, np.full(3, half_size))
 
+    def named_object_held(self) -> bool:
+        """Both finger pads touch the object the instruction names (robosuite's grasp test)."""
+        name = self._episode().object_names[0]
+        if self.spec.name.startswith("sort"):
+            obj = self.env.objects[SORT_OBJECTS.index(name)]
+        else:
+            obj = self.env.cubes[self._episode().extra["cube_of"][name]]
+        robot = self.env.robots[0]
+        return bool(self.env._check_grasp(gripper=robot.gripper[robot.arms[0]], object_geoms=obj))
+
     def object_root_bodies(self) -> list[int | None]:
         """Body id of each labelled object (bin 2's body for the target compartment)."""
         assert self.episode is not None, "reset first"

@@ -123,6 +123,22 @@ def test_the_expert_closes_beside_the_object_then_grasps_it(missed_grasp: Path) 
     assert np.linalg.norm(target[-1] - target[0]) > 0.03
 
 
+def test_held_is_off_through_the_missed_close_and_on_while_carrying(missed_grasp: Path) -> None:
+    with h5py.File(missed_grasp, "r") as handle:
+        group = handle["data/demo_0"]
+        held = group["labels/held"][:]
+        imitate = group["labels/imitate"][:].astype(bool)
+        grip = group["actions"][:, -1]
+        height = group["labels/object_pos"][:, 0, 2]
+    assert held.dtype == np.int64 and set(np.unique(held)) == {0, 1}
+    missed = np.flatnonzero(~imitate)
+    assert not held[: missed[-1] + 1].any(), "the missed close is on air"
+    # Lifted and in a closed hand: the demo carries it, so the pads are on it.
+    carried = (height - height[0] > 0.03) & (grip > 0)
+    assert carried.sum() > 5 and held[carried].mean() > 0.9
+    assert not held[0]
+
+
 def test_a_share_of_misses_outside_zero_to_one_is_refused(tmp_path: Path) -> None:
     with pytest.raises(DatasetError, match="mistakes is a share of episodes"):
         CollectConfig(task="lift", out=tmp_path / "x.hdf5", demos=1, mistakes=-0.1)
