@@ -166,7 +166,7 @@ class Policy:
     def act(
         self, obs: dict[str, Any], instruction: str, task_env: Any, attention: bool = False
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """(action in the env's units, extras: attention maps and localiser points)."""
+        """(action in the env's units, extras: attention maps, localiser points, categories)."""
         torch = self._torch
         inputs = self.inputs(obs, instruction, task_env)
         with torch.no_grad():
@@ -182,6 +182,12 @@ class Policy:
                 m: output.predictions[m][0].numpy().tolist()
                 for m in self.localisers
                 if m in output.predictions
+            }
+            # What each category module reads now, to tell in a trace which cue misled CTRL.
+            extras["categories"] = {
+                head.module: head.classes[int(output.predictions[head.module][0].argmax())]
+                for head in self.plan.heads
+                if head.type == "category" and head.module in output.predictions
             }
         return action, extras
 

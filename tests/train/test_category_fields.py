@@ -72,6 +72,22 @@ def test_class_indices_are_not_z_scored(lift_data: Path, tmp_path: Path) -> None
     ) == 0  # fmt: skip
     assert (out / "latest.ckpt").is_file()
 
+    # In closed loop each category module's reading is there to trace.
+    from automa_robot.rollout import Policy
+    from automa_robot.tasks import TaskEnv
+
+    policy = Policy.load(out / "latest.ckpt")
+    task_env = TaskEnv("lift", "Panda", 128, "agentview")
+    try:
+        episode = task_env.reset(11)
+        policy.reset()
+        _, extras = policy.act(task_env.last_obs, episode.instruction, task_env, True)
+    finally:
+        task_env.close()
+    assert extras["categories"]["Object"] == "red"
+    assert extras["categories"]["Closing"] in ("open", "closed")
+    assert set(extras["categories"]) == {"Object", "Closing"}
+
 
 def test_an_index_outside_the_classes_is_one_line(
     lift_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture
