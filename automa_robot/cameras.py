@@ -183,14 +183,20 @@ def _rendered(
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
+    from automa_robot.pools import stop_pool, terminate_on_sigterm
+
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(
-        workers,
-        mp_context=context,
-        initializer=_init_worker,
-        initargs=(renderer.meta, renderer.camera),
-    ) as pool:
-        yield from pool.map(_render_job, jobs)
+    with terminate_on_sigterm():
+        pool = ProcessPoolExecutor(
+            workers,
+            mp_context=context,
+            initializer=_init_worker,
+            initargs=(renderer.meta, renderer.camera),
+        )
+        try:
+            yield from pool.map(_render_job, jobs)
+        finally:
+            stop_pool(pool)
 
 
 def label_keys(camera: str) -> tuple[str, str]:

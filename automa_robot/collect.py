@@ -32,6 +32,7 @@ from automa_robot.dataset import (
     stored_episodes,
     write_demo_file,
 )
+from automa_robot.pools import stop_pool, terminate_on_sigterm
 from automa_robot.sim import configure_runtime
 from automa_robot.tasks import DEFAULT_CAMERA, build_env_kwargs, env_class_name
 
@@ -335,7 +336,7 @@ def _run_attempts(
         finally:
             _worker["env"].close()
         return
-    with _terminate_on_sigterm():
+    with terminate_on_sigterm():
         context = multiprocessing.get_context("spawn")
         pool = ProcessPoolExecutor(
             config.workers,
@@ -354,28 +355,8 @@ def _run_attempts(
                 for future in done:
                     record(future.result())
         finally:
-            processes = list((getattr(pool, "_processes", None) or {}).values())
-            for future in running:
-                future.cancel()
-            pool.shutdown(wait=False, cancel_futures=True)
             # A worker mid-episode would otherwise finish it; its part file is disposable.
-            for process in processes:
-                process.terminate()
-                process.join(timeout=5)
-
-
-@contextmanager
-def _terminate_on_sigterm() -> Iterator[None]:
-    """Turn SIGTERM into KeyboardInterrupt so worker processes are shut down, not orphaned."""
-
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+            stop_pool(pool, running)
 
 
 def describe(report: CollectReport) -> str:

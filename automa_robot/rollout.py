@@ -667,16 +667,23 @@ def evaluate_policy(
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
 
+            from automa_robot.pools import stop_pool, terminate_on_sigterm
+
             context = multiprocessing.get_context("spawn")
             per = max(1, threads // workers)
-            with ProcessPoolExecutor(
-                workers,
-                mp_context=context,
-                initializer=_init,
-                initargs=(checkpoint, task, robot, image, camera, per, extra_cameras),
-            ) as pool:
-                for trial, _ in pool.map(_pool_trial, jobs):
-                    record(trial)
+            with terminate_on_sigterm():
+                pool = ProcessPoolExecutor(
+                    workers,
+                    mp_context=context,
+                    initializer=_init,
+                    initargs=(checkpoint, task, robot, image, camera, per, extra_cameras),
+                )
+                try:
+                    for trial, _ in pool.map(_pool_trial, jobs):
+                        record(trial)
+                finally:
+                    # Trials cut off here are not logged; --resume runs them again.
+                    stop_pool(pool)
     finally:
         if log is not None:
             log.close()

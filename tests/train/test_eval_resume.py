@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -236,3 +241,49 @@ def test_a_log_that_cannot_be_written_is_one_line(
     assert f"{folder}: cannot write the trial log" in _one_line_error(capsys)
     assert folder.is_dir() and not any(folder.iterdir())
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a-folder"]  # no temp file left
+
+
+def _children(pid: int) -> set[int]:
+    """Processes whose parent is ``pid`` (Linux /proc)."""
+    found = set()
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        children = task / "children"
+        if children.exists():
+            found |= {int(child) for child in children.read_text().split()}
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie has exited and only waits to be reaped.
+    stat = Path(f"/proc/{pid}/stat")
+    return stat.exists() and stat.read_text().split(") ")[-1][:1] != "Z"
+
+
+def test_a_terminated_evaluation_stops_its_workers(checkpoint: Path, tmp_path: Path) -> None:
+    log = tmp_path / "eval.jsonl"
+    command = [str(Path(sys.executable).with_name("automa")), "eval", str(checkpoint)]
+    command += ["--trials", "40", "--workers", "2", "--log", str(log), "--quiet"]
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    # Stop it once both workers have run a trial: they are mid-episode from then on.
+    while time.monotonic() < deadline and process.poll() is None:
+        if log.exists() and len(_lines(log)) >= 2:
+            break
+        time.sleep(0.2)
+    assert process.poll() is None, process.communicate()[1].decode()[-2000:]
+    workers = _children(process.pid)
+    assert workers, "the evaluation runs its trials in worker processes"
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err.decode()[-2000:]
+    assert "the same command with --resume runs the rest" in err.decode()
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline and any(_alive(pid) for pid in workers):
+        time.sleep(0.2)
+    assert not [pid for pid in workers if _alive(pid)], "no worker outlives the evaluation"
+    assert all(json.loads(line)["trial"] >= 0 for line in _lines(log))
