@@ -60,14 +60,18 @@ def main() -> None:
         labels.append(batch.labels[output_name].numpy().reshape(rows, -1)[:, :WIDTH])
     prediction, label = np.concatenate(predictions), np.concatenate(labels)
     approach, groups = [], []
+    horizon = loaded.plan.output_horizon
     for record in records:
         if args.by is not None and args.by not in record.slots:
             known = ", ".join(sorted(record.slots)) or "none"
             raise SystemExit(f"error: `{record.name}` has no slot `{args.by}` (its slots: {known})")
-        groups += [record.slots.get(args.by, "")] * len(record.actions)
-        closed = np.flatnonzero(record.actions[:, 6] > 0)
-        first = closed[0] if closed.size else len(record.actions)
-        approach.append(np.arange(len(record.actions)) < first)
+        # Only the steps training learns from are scored (a demo's deliberate miss is not).
+        rows = np.asarray(record.kept_rows(horizon))
+        groups += [record.slots.get(args.by, "")] * len(rows)
+        learnt = record.actions[rows]
+        closed = np.flatnonzero(learnt[:, 6] > 0)
+        first = closed[0] if closed.size else len(rows)
+        approach.append(np.arange(len(rows)) < first)
     before = np.concatenate(approach)
     print(f"{args.checkpoint} on {len(records)} {args.split} demos of {args.dataset}")
     print("| steps | n | " + " | ".join(NAMES) + " |")

@@ -28,8 +28,8 @@ POSE_KEY = "obs/robot0_eef_pose"  # position, rotation vector, finger opening
 CLOSED = 0.0  # a gripper action above this closes the hand
 
 
-def grasp_yaw(actions: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """(T, 2) label for one demo from its (T, 7) actions and (T, 7) hand poses."""
+def next_close_yaw(actions: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(hand yaw, its yaw at the next close) at every step, from actions and hand poses."""
     heading = Rotation.from_rotvec(pose[:, 3:6]).apply([1.0, 0.0, 0.0])
     yaw = np.arctan2(heading[:, 1], heading[:, 0])
     closing = actions[:, 6] > CLOSED
@@ -40,6 +40,12 @@ def grasp_yaw(actions: np.ndarray, pose: np.ndarray) -> np.ndarray:
     else:
         following = np.searchsorted(starts, np.arange(len(yaw)))
         target = yaw[starts[np.minimum(following, starts.size - 1)]]
+    return yaw, target
+
+
+def grasp_yaw(actions: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """(T, 2) label for one demo from its (T, 7) actions and (T, 7) hand poses."""
+    yaw, target = next_close_yaw(actions, pose)
     relative = 2.0 * (target - yaw[0])
     return np.stack([np.cos(relative), np.sin(relative)], axis=1).astype(np.float32)
 

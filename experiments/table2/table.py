@@ -88,6 +88,25 @@ VARIANTS = {
         "6,000 steps, action chunks of 10, + wrist camera and a localiser on it "
         "(*_chunk10_wristloc.hier), training seed 1"
     ),
+    "-6k-chunk10-held": (
+        "6,000 steps, action chunks of 10, + Held, whether the hand holds the object "
+        "(*_chunk10_held.hier)"
+    ),
+    "-6k-chunk10-end": (
+        "6,000 steps, action chunks of 10, + EndLoc, the cereal box's end (*_chunk10_end.hier)"
+    ),
+    "-6k-chunk10-heldimage": (
+        "6,000 steps, action chunks of 10, + Held read from the image alone "
+        "(*_chunk10_heldimage.hier)"
+    ),
+    "-6k-chunk10-turn": (
+        "6,000 steps, action chunks of 10, + Turn, the turn left before the next close "
+        "(*_chunk10_turn.hier)"
+    ),
+    "-6k-chunk10-held-end": (
+        "6,000 steps, action chunks of 10, + Held and EndLoc, the cereal box's end "
+        "(*_chunk10_held_end.hier)"
+    ),
 }
 
 

@@ -1,0 +1,187 @@
+"""What a Sort policy does with an object it lifted and never carried over its bin.
+
+    python experiments/table2/carry_trace.py CKPT EVAL_LOG OUT.json [--trials N]
+
+Runs the checkpoint again on the first N trials of an evaluation log whose stage is
+`lifted` (the same episode seeds) and records, from the step the named object first rose
+3 cm above where it lay:
+- *held steps*: how long both finger pads stayed on it, and the finger opening (cm) then;
+- *opened*: the first step the policy commanded an open while the pads were on it;
+- *dropped*: the object fell back below 3 cm while the hand was away from it;
+- the hand's and the object's nearest approach to the goal (cm, seen from above), and
+  where the hand was at the end: over the goal, over another bin compartment, or elsewhere;
+- *gripper*: the share of steps the policy commanded a close after the lift;
+- for a hierarchy with a category module of (empty, held): the steps it said `empty` while
+  the pads were on the object, and what it said when the hand opened on it.
+A rollout here is not the evaluation's own step for step (another process, another thread
+count), so a logged failure can succeed here; such rows are counted apart.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import Counter
+from typing import Any
+
+import numpy as np
+
+LIFT_M = 0.03
+NEAR_GOAL_M = 0.04
+HELD = ("empty", "held")
+
+
+def trace_trial(policy: Any, task_env: Any, seed: int) -> dict[str, Any]:
+    """One rollout on ``seed``: the carry after the first lift."""
+    from automa_robot.rollout import grip_position
+
+    episode = task_env.reset(seed)
+    policy.reset()
+    # A category module of (empty, held) is read each step: what it said while the hand held.
+    held_module = next(
+        (h.module for h in policy.plan.heads if h.type == "category" and h.classes == HELD),
+        None,
+    )
+    reading = held_module is not None
+    held_said_empty = 0
+    said_at_open: str | None = None
+    grip_cm: float | None = None
+    start_height = float(task_env.object_points()[0][2])
+    goal = np.asarray(task_env.goal_point(), dtype=np.float64)
+    lifted_at: int | None = None
+    held_steps = closing_steps = after = 0
+    opened_while_held_at: int | None = None
+    dropped_at: int | None = None
+    nearest_hand = nearest_object = float("inf")
+    success = False
+    was_held = False
+    step = 0
+    for step in range(task_env.spec.max_steps):
+        action, extras = policy.act(task_env.last_obs, episode.instruction, task_env, reading)
+        task_env.step(action)
+        said = (extras.get("categories") or {}).get(held_module) if held_module else None
+        centre = task_env.object_points()[0]
+        hand = grip_position(task_env)
+        lift = float(centre[2]) - start_height
+        if lifted_at is None and lift >= LIFT_M:
+            lifted_at = step
+        if lifted_at is not None:
+            after += 1
+            held = task_env.named_object_held()
+            closing = bool(action[-1] > 0)
+            held_steps += held
+            if said is not None and held:
+                held_said_empty += said == "empty"
+            closing_steps += closing
+            # The hand lets go a few steps after the open command, so "held" is the step before.
+            if held and grip_cm is None:
+                grip_cm = round(
+                    float(np.abs(task_env.last_obs["robot0_gripper_qpos"]).sum()) * 100, 2
+                )
+            if not closing and was_held and opened_while_held_at is None:
+                opened_while_held_at = step
+                said_at_open = said
+            was_held = held
+            if dropped_at is None and lift < LIFT_M and np.linalg.norm(hand - centre) > 0.05:
+                dropped_at = step
+            nearest_hand = min(nearest_hand, float(np.linalg.norm(hand[:2] - goal[:2])))
+            if lift >= LIFT_M:
+                nearest_object = min(nearest_object, float(np.linalg.norm(centre[:2] - goal[:2])))
+        if task_env.success():
+            success = True
+            break
+    hand = grip_position(task_env)
+    return {
+        "seed": seed,
+        "object": episode.object_names[0],
+        "success_here": success,
+        "lifted_at": lifted_at,
+        "steps_after_lift": after,
+        "held_steps": held_steps,
+        "closing_share": round(closing_steps / after, 2) if after else None,
+        "opened_while_held_at": opened_while_held_at,
+        "held_said_empty": held_said_empty if reading else None,
+        "said_at_open": said_at_open,
+        "grip_cm": grip_cm,
+        "dropped_at": dropped_at,
+        "hand_nearest_goal_cm": round(nearest_hand * 100.0, 1),
+        "object_nearest_goal_cm": round(nearest_object * 100.0, 1),
+        "hand_end_from_goal_cm": round(float(np.linalg.norm(hand[:2] - goal[:2])) * 100.0, 1),
+        "hand_end_height_cm": round(float(hand[2] - start_height) * 100.0, 1),
+        "goal_from_start_cm": round(
+            float(np.linalg.norm(goal[:2] - np.asarray(task_env.object_points()[0][:2]))) * 100.0, 1
+        ),
+    }
+
+
+def summarise(rows: list[dict[str, Any]]) -> list[str]:
+    """How the carries that failed here ended."""
+    failed = [r for r in rows if not r["success_here"] and r["lifted_at"] is not None]
+    if not failed:
+        return ["no trial lifted and failed here"]
+    kinds: Counter[str] = Counter()
+    for row in failed:
+        opened = row["opened_while_held_at"] is not None
+        over_goal = row["hand_nearest_goal_cm"] <= NEAR_GOAL_M * 100.0
+        if row["held_steps"] == 0:
+            kinds["pushed it up without holding it"] += 1
+        elif opened and not over_goal:
+            kinds["opened the hand before the goal"] += 1
+        elif opened:
+            kinds["opened the hand over the goal and missed"] += 1
+        elif row["dropped_at"] is not None:
+            kinds["slipped out of a closed hand"] += 1
+        elif over_goal:
+            kinds["held it over the goal and did not let go"] += 1
+        else:
+            kinds["held it and never went over the goal"] += 1
+    return [
+        f"{len(failed)} failed here after a lift "
+        f"({sum(r['success_here'] for r in rows)} of {len(rows)} succeeded here): "
+        + ", ".join(f"{kind} {count}" for kind, count in kinds.most_common())
+    ]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Trace the trials, write OUT.json atomically and print the summary."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("checkpoint")
+    parser.add_argument("eval_log")
+    parser.add_argument("out")
+    parser.add_argument("--trials", type=int, default=16)
+    args = parser.parse_args(argv)
+
+    import torch
+
+    from automa_dsl.files import atomic_write_text
+    from automa_robot.rollout import Policy
+    from automa_robot.tasks import TaskEnv
+
+    torch.set_num_threads(1)
+    with open(args.eval_log) as handle:
+        logged = [json.loads(line) for line in handle if line.strip()]
+    seeds = [t["seed"] for t in logged if t.get("stage") == "lifted"][: args.trials]
+    policy = Policy.load(args.checkpoint)
+    task_env = TaskEnv(
+        policy.details.get("task", "sort"),
+        "Panda",
+        int(policy.details.get("image_size", 128)),
+        policy.details.get("camera", "agentview"),
+        extra_cameras=policy.extra_cameras(),
+    )
+    rows = []
+    for seed in seeds:
+        row = trace_trial(policy, task_env, seed)
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    atomic_write_text(
+        args.out, json.dumps({"checkpoint": args.checkpoint, "trials": rows}, indent=1)
+    )
+    for line in summarise(rows):
+        print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
