@@ -20,7 +20,6 @@ count), so a logged failure can succeed here; such rows are counted apart.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections import Counter
 from typing import Any
@@ -145,39 +144,17 @@ def summarise(rows: list[dict[str, Any]]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     """Trace the trials, write OUT.json atomically and print the summary."""
+    from grasp_trace import logged_trials, rerun
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoint")
     parser.add_argument("eval_log")
     parser.add_argument("out")
     parser.add_argument("--trials", type=int, default=16)
     args = parser.parse_args(argv)
-
-    import torch
-
-    from automa_dsl.files import atomic_write_text
-    from automa_robot.rollout import Policy
-    from automa_robot.tasks import TaskEnv
-
-    torch.set_num_threads(1)
-    with open(args.eval_log) as handle:
-        logged = [json.loads(line) for line in handle if line.strip()]
+    logged = logged_trials(args.eval_log)
     seeds = [t["seed"] for t in logged if t.get("stage") == "lifted"][: args.trials]
-    policy = Policy.load(args.checkpoint)
-    task_env = TaskEnv(
-        policy.details.get("task", "sort"),
-        "Panda",
-        int(policy.details.get("image_size", 128)),
-        policy.details.get("camera", "agentview"),
-        extra_cameras=policy.extra_cameras(),
-    )
-    rows = []
-    for seed in seeds:
-        row = trace_trial(policy, task_env, seed)
-        rows.append(row)
-        print(json.dumps(row), flush=True)
-    atomic_write_text(
-        args.out, json.dumps({"checkpoint": args.checkpoint, "trials": rows}, indent=1)
-    )
+    rows = rerun(args.checkpoint, seeds, args.out, trace_trial)
     for line in summarise(rows):
         print(line)
     return 0

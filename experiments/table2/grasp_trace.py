@@ -22,6 +22,7 @@ import argparse
 import json
 import statistics
 import sys
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -109,6 +110,46 @@ def summarise(rows: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def rerun(
+    checkpoint: str,
+    seeds: list[int],
+    out: str,
+    trace: Callable[[Any, Any, int], dict[str, Any]],
+) -> list[dict[str, Any]]:
+    """``trace(policy, task_env, seed)`` for each seed, printed; OUT is written atomically."""
+    import torch
+
+    from automa_dsl.files import atomic_write_text
+    from automa_robot.rollout import Policy
+    from automa_robot.tasks import TaskEnv
+
+    torch.set_num_threads(1)
+    policy = Policy.load(checkpoint)
+    task_env = TaskEnv(
+        policy.details.get("task", "sort"),
+        "Panda",
+        int(policy.details.get("image_size", 128)),
+        policy.details.get("camera", "agentview"),
+        extra_cameras=policy.extra_cameras(),
+    )
+    rows = []
+    try:
+        for seed in seeds:
+            row = trace(policy, task_env, seed)
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    finally:
+        task_env.close()
+    atomic_write_text(out, json.dumps({"checkpoint": checkpoint, "trials": rows}, indent=1))
+    return rows
+
+
+def logged_trials(eval_log: str) -> list[dict[str, Any]]:
+    """The trials of an evaluation log."""
+    with open(eval_log) as handle:
+        return [json.loads(line) for line in handle if line.strip()]
+
+
 def main(argv: list[str] | None = None) -> int:
     """Trace the trials, write OUT.json atomically and print the summary."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -117,36 +158,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("out")
     parser.add_argument("--trials", type=int, default=16, help="failures and successes each")
     args = parser.parse_args(argv)
-
-    import torch
-
-    from automa_dsl.files import atomic_write_text
-    from automa_robot.rollout import Policy
-    from automa_robot.tasks import TaskEnv
-
-    torch.set_num_threads(1)
-    with open(args.eval_log) as handle:
-        logged = [json.loads(line) for line in handle if line.strip()]
+    logged = logged_trials(args.eval_log)
     seeds = [t["seed"] for t in logged if not t["success"]][: args.trials]
     seeds += [t["seed"] for t in logged if t["success"]][: args.trials]
-    policy = Policy.load(args.checkpoint)
-    size = int(policy.details.get("image_size", 128))
-    task = policy.details.get("task", "sort")
-    task_env = TaskEnv(
-        task,
-        "Panda",
-        size,
-        policy.details.get("camera", "agentview"),
-        extra_cameras=policy.extra_cameras(),
-    )
-    rows = []
-    for seed in seeds:
-        row = trace_trial(policy, task_env, seed)
-        rows.append(row)
-        print(json.dumps(row), flush=True)
-    atomic_write_text(
-        args.out, json.dumps({"checkpoint": args.checkpoint, "trials": rows}, indent=1)
-    )
+    rows = rerun(args.checkpoint, seeds, args.out, trace_trial)
     for line in summarise(rows):
         print(line)
     return 0
