@@ -210,12 +210,15 @@ def add_camera(
     out: Path | None = None,
     workers: int = 1,
     on_demo: Callable[[int, int], None] | None = None,
+    relabel: bool = False,
 ) -> AddCameraReport:
     """Write ``source`` plus ``camera``'s frames and object labels to ``out`` (default: in place).
 
     A dataset that has the frames already (from `collect` or an earlier add) gets the labels
-    alone. Raises DatasetError (one line) for a file that is not a dataset, lacks states or
-    the dataset camera's frames, holds both already, or whose states do not reproduce it.
+    alone; with ``relabel`` labels it holds are projected again and replaced, frames kept.
+    Raises DatasetError (one line) for a file that is not a dataset, lacks states or the
+    dataset camera's frames, holds both already (without ``relabel``) or lacks the frames
+    (with it), or whose states do not reproduce it.
     """
     out = out or source
     key = camera_key(camera)
@@ -239,9 +242,15 @@ def add_camera(
                     f"{source}: {name} has no simulator states or no obs/{stored_key}; "
                     "only datasets from `automa collect --image N` can be rendered again"
                 )
-            if f"obs/{key}" in group and uv_key in group:
+            if relabel and f"obs/{key}" not in group:
                 raise DatasetError(
-                    f"{source}: {name} already holds obs/{key} and its labels; nothing to add"
+                    f"{source}: {name} has no obs/{key} to label again; "
+                    "run add-camera without --relabel to render it"
+                )
+            if f"obs/{key}" in group and uv_key in group and not relabel:
+                raise DatasetError(
+                    f"{source}: {name} already holds obs/{key} and its labels; nothing to add "
+                    "(--relabel projects the labels again)"
                 )
             render = f"obs/{key}" not in group
             jobs.append(CameraJob(str(source), name, int(group.attrs["seed"]), render))

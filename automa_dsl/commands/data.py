@@ -31,6 +31,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     camera.add_argument("--camera", required=True, help="robosuite camera to render")
     camera.add_argument("--out", type=Path, help="write here instead of replacing FILE")
     camera.add_argument("--workers", type=int, default=1, help="renderer processes")
+    camera.add_argument(
+        "--relabel",
+        action="store_true",
+        help="project the objects into the camera again, replacing its labels; frames kept",
+    )
     camera.add_argument("--no-progress", action="store_true", help="no progress bar")
     camera.add_argument("--json", action="store_true", help="print the report as JSON")
     camera.set_defaults(handler=run_add_camera)
@@ -98,7 +103,9 @@ def run_add_camera(args: argparse.Namespace) -> int:
         bars[0].refresh()
 
     try:
-        report = add_camera(args.file, args.camera, args.out, args.workers, on_demo=progress)
+        report = add_camera(
+            args.file, args.camera, args.out, args.workers, on_demo=progress, relabel=args.relabel
+        )
     except DatasetError as error:
         raise CommandError(str(error)) from None
     finally:

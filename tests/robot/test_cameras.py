@@ -128,6 +128,30 @@ def test_frames_without_labels_get_the_labels_alone(with_wrist: Path, tmp_path: 
         )
 
 
+def test_relabel_projects_the_labels_again_and_keeps_the_frames(
+    with_wrist: Path, tmp_path: Path
+) -> None:
+    stale = tmp_path / "stale-labels.hdf5"
+    shutil.copyfile(with_wrist, stale)
+    with h5py.File(stale, "r+") as handle:
+        group = handle["data/demo_0"]
+        group[f"labels/{WRIST}/object_uv"][...] = -7.0
+        group[f"labels/{WRIST}/object_visible"][...] = False
+        frames = group[f"obs/{KEY}"][:]
+    out = tmp_path / "relabelled.hdf5"
+    report = add_camera(stale, WRIST, out, relabel=True)
+    assert not report.rendered and report.frames == 0
+    with open_dataset(out) as handle, open_dataset(with_wrist) as full:
+        group, fresh = handle["data/demo_0"], full["data/demo_0"]
+        np.testing.assert_array_equal(group[f"obs/{KEY}"][:], frames)
+        for label in ("object_uv", "object_visible"):
+            np.testing.assert_array_equal(
+                group[f"labels/{WRIST}/{label}"][:], fresh[f"labels/{WRIST}/{label}"][:]
+            )
+    with open_dataset(stale) as handle:  # the source is left as it was
+        assert (handle[f"data/demo_0/labels/{WRIST}/object_uv"][:] == -7.0).all()
+
+
 def test_rendered_frames_equal_what_the_live_env_shows(with_wrist: Path) -> None:
     from automa_robot.tasks import TaskEnv
 
@@ -186,5 +210,12 @@ def test_cli_refuses_an_unknown_camera_and_a_camera_already_there(
     assert not out.exists()
     again = run("data", "add-camera", str(with_wrist), "--camera", WRIST, "--no-progress")
     assert_one_line_error(again, f"already holds obs/{KEY} and its labels")
+    assert "--relabel" in again.stderr
+    nothing = run(
+        "data", "add-camera", str(datasets["lift"]), "--camera", WRIST, "--relabel",
+        "--out", str(out),
+    )  # fmt: skip
+    assert_one_line_error(nothing, f"has no obs/{KEY} to label again")
+    assert not out.exists()
     missing = run("data", "add-camera", str(tmp_path / "nope.hdf5"), "--camera", WRIST)
     assert_one_line_error(missing, "no such file")
