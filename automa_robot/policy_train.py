@@ -62,8 +62,30 @@ class DataConfig:
     # Also supervise localisers where their object is in frame but hidden (the hand over the
     # cube); by default a simulator detect label counts only where the object is seen.
     occluded_points: bool = False
+    # Gaussian noise added to vector inputs while training, per dimension, as a share of that
+    # dimension's spread in the data: {EE = [0, 0, 0, 0, 0, 0, 0.5]} blurs the finger opening
+    # alone, so a controller cannot key on the exact width of the expert's grasp.
+    input_noise: dict[str, tuple[float, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.input_noise, dict):
+            raise ConfigError(
+                "data.input_noise must map input names to lists of standard deviations, "
+                f"got {self.input_noise!r}"
+            )
+        noise = {}
+        for name, deviations in self.input_noise.items():
+            values = tuple(deviations) if isinstance(deviations, (list, tuple)) else None
+            if not values or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v < 1e3
+                for v in values
+            ):
+                raise ConfigError(
+                    f"data.input_noise.{name} must be a list of standard deviations >= 0, one "
+                    f"per dimension of the input, got {deviations!r}"
+                )
+            noise[str(name)] = tuple(float(v) for v in values)
+        object.__setattr__(self, "input_noise", noise)
         if not 0.0 <= self.val_fraction < 1.0:
             raise ConfigError(f"data.val_fraction must be in [0, 1), got {self.val_fraction}")
         if self.max_demos is not None and self.max_demos < 1:
@@ -128,7 +150,11 @@ class RunConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready."""
-        return asdict(self)
+        data = asdict(self)
+        # Left out when unused, so the configs (and digests) of earlier runs stay as they were.
+        if not data["data"]["input_noise"]:
+            del data["data"]["input_noise"]
+        return data
 
 
 _SECTIONS = {
@@ -264,6 +290,23 @@ class BatchPlan:
         self._generator = np.random.default_rng(self.seed)
         self._image_inputs = [i.name for i in plan.inputs if i.type.kind == "image"]
         self._points = [h.module for h in plan.heads if h.type == "point2d"]
+        self.noise = {
+            name: np.asarray(deviations, dtype=np.float32)
+            for name, deviations in config.data.input_noise.items()
+        }
+        vectors = {i.name: i for i in plan.inputs if i.type.kind == "vector"}
+        for name, deviations in self.noise.items():
+            if name not in vectors:
+                raise ConfigError(
+                    f"data.input_noise.{name}: the hierarchy has no vector input `{name}`; "
+                    f"its vector inputs: {', '.join(vectors) or 'none'}"
+                )
+            width = int(np.asarray(demos.observations[name]).shape[-1])
+            if len(deviations) != width:
+                raise ConfigError(
+                    f"data.input_noise.{name} lists {len(deviations)} deviations; "
+                    f"`{name}` has {width} dimensions"
+                )
 
     def rows(self, step: int) -> list[int]:
         """Global rows of batch `step` (0-based)."""
@@ -282,6 +325,16 @@ class BatchPlan:
         batch = make_batch(self.plan, self.demos, rows[part])
         if self.shift:
             self._augment(batch, shifts[part])
+        # Drawn for the global batch from (seed, step), as the shifts: resumable and the same
+        # under any number of processes.
+        for index, (name, deviations) in enumerate(self.noise.items()):
+            draw = np.random.default_rng([self.seed, step, 11, index]).standard_normal(
+                (len(rows), len(deviations))
+            )
+            values = batch.inputs[name]
+            assert isinstance(values, torch.Tensor)
+            noise = torch.from_numpy((draw[part] * deviations).astype(np.float32))
+            batch.inputs[name] = values + noise
         if self.action_only:
             output = self.plan.output
             batch.labels = {output: batch.labels[output]}

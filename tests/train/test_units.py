@@ -108,3 +108,58 @@ def test_image_bc_shapes() -> None:
     assert out.predictions["CTRL"].shape == (2, 7)
     blocks = [b for b in model.blocks]
     assert len(blocks) == 8  # ResNet-18: BasicBlock x [2, 2, 2, 2]
+
+
+def _noise_batches(noise: dict, rows: int = 16):  # noqa: ANN202
+    from automa_dsl.loader import analyse_path
+    from automa_robot.policy_train import BatchPlan, World, config_from_dict
+    from compiler.batch import Demos
+    from compiler.lower import lower
+    from tests.train.conftest import LIFT
+
+    plan = lower(analyse_path(LIFT).hierarchy, "hard")
+    demos = Demos(
+        ["lift the red block"] * rows,
+        {
+            "Image": np.zeros((rows, 3, 128, 128), np.uint8),
+            "EE": np.arange(rows * 7, dtype=np.float32).reshape(rows, 7),
+        },
+        np.zeros((rows, 7), np.float32),
+        [{"red": (70.0, 60.0)}] * rows,
+        {"robot0_eef_pose": np.zeros((rows, 7), np.float32)},
+    )
+    config = config_from_dict({"train": {"batch_size": rows}, "data": {"input_noise": noise}})
+    return BatchPlan(plan, demos, config, World(), action_only=False), demos
+
+
+def test_input_noise_blurs_only_the_dimensions_it_names() -> None:
+    import torch
+
+    plain, _ = _noise_batches({})
+    noisy, _ = _noise_batches({"EE": [0, 0, 0, 0, 0, 0, 0.5]})
+    changes = []
+    for step in range(3):
+        clean, blurred = plain(step).inputs["EE"], noisy(step).inputs["EE"]
+        assert torch.equal(clean[:, :6], blurred[:, :6])
+        change = (blurred[:, 6] - clean[:, 6]).numpy()
+        assert 0.2 < change.std() < 1.0
+        changes.append(np.sort(change))
+        # The same draw for the same step: a resumed run sees the batches it would have.
+        assert torch.equal(blurred, noisy(step).inputs["EE"])
+    assert not np.allclose(changes[0], changes[1]), "each step draws afresh"
+
+
+def test_input_noise_is_checked_against_the_hierarchy() -> None:
+    from automa_robot.policy_train import config_from_dict
+    from compiler.config import ConfigError
+
+    with pytest.raises(ConfigError, match="no vector input `Hand`; its vector inputs: EE"):
+        _noise_batches({"Hand": [0.1] * 7})
+    with pytest.raises(ConfigError, match="lists 2 deviations; `EE` has 7 dimensions"):
+        _noise_batches({"EE": [0.1, 0.1]})
+    with pytest.raises(ConfigError, match="standard deviations >= 0"):
+        config_from_dict({"data": {"input_noise": {"EE": [-1.0] * 7}}})
+    # Left out of the saved config when unused, so earlier runs' digests do not change.
+    assert "input_noise" not in config_from_dict({}).to_dict()["data"]
+    noisy = config_from_dict({"data": {"input_noise": {"EE": [0.5] * 7}}})
+    assert config_from_dict(noisy.to_dict()) == noisy
