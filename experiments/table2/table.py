@@ -103,6 +103,9 @@ VARIANTS = {
         "6,000 steps, action chunks of 10, + Turn, the turn left before the next close "
         "(*_chunk10_turn.hier)"
     ),
+    "-6k-chunk10-openingnoise": (
+        "6,000 steps, action chunks of 10, noise on the finger opening (opening_noise.toml)"
+    ),
     "-6k-chunk10-held-end": (
         "6,000 steps, action chunks of 10, + Held and EndLoc, the cereal box's end "
         "(*_chunk10_held_end.hier)"
