@@ -156,22 +156,22 @@ def bind_inputs(
     return Bindings(inputs, image, resize)
 
 
-def pixel_field_keys(plan: Plan) -> set[str]:
-    """The `field(...)` keys that label point2d modules: pixel locations, never z-scored."""
+def _field_keys(plan: Plan, head_type: str) -> set[str]:
     return {
         head.supervision.key
         for head in plan.heads
-        if head.type == "point2d" and isinstance(head.supervision, FieldLabel)
+        if head.type == head_type and isinstance(head.supervision, FieldLabel)
     }
+
+
+def pixel_field_keys(plan: Plan) -> set[str]:
+    """The `field(...)` keys that label point2d modules: pixel locations, never z-scored."""
+    return _field_keys(plan, "point2d")
 
 
 def category_field_keys(plan: Plan) -> set[str]:
     """The `field(...)` keys that label category modules: class indices, never z-scored."""
-    return {
-        head.supervision.key
-        for head in plan.heads
-        if head.type == "category" and isinstance(head.supervision, FieldLabel)
-    }
+    return _field_keys(plan, "category")
 
 
 def _resize_images(images: np.ndarray, size: tuple[int, int]) -> np.ndarray:
