@@ -1,4 +1,4 @@
-"""Add three labels of the grasp to a Sort dataset, from what every step recorded.
+"""Add four labels of the grasp to a Sort dataset, from what every step recorded.
 
 Usage: python experiments/table2/grasp_state.py IN.hdf5 OUT.hdf5 [--workers N]
 
@@ -21,6 +21,10 @@ collected before, along with the end point below.
   close's), from the recorded actions and hand poses; doubled because a parallel gripper
   closes the same at d and d + 180 degrees. It is the feedback a controller turns by, so a
   hierarchy can supervise it as `vector(2) ~ field(turn)`.
+- `labels/object_yaw` (T, 2) float32: how the named object lies now, (cos 2a, sin 2a) for a
+  the world yaw of its narrow horizontal axis (the axis the expert closes across, chosen as
+  the expert chooses it), doubled for the same reason. Unlike the turn it reads only the
+  scene, so it stays true in states the expert never visited.
 
 Each demo's episode is reset from its seed and then set to every stored state, as
 `automa data add-camera` does; a demo whose reset names another object is refused. OUT is
@@ -64,7 +68,16 @@ def end_point(centre: np.ndarray, box: Any, project: Any) -> np.ndarray:
     return ends[int(np.argmin(ends[:, 0]))]
 
 
-def _label(job: tuple[str, str]) -> tuple[str, np.ndarray, np.ndarray]:
+def doubled_yaw(box: Any) -> np.ndarray:
+    """(cos 2a, sin 2a) for a the world yaw of ``box``'s narrow horizontal axis."""
+    half = np.asarray(box.half_extents[:2], dtype=np.float64)
+    # The expert's tie-break (experts.SortExpert.grasp_yaw): the x axis unless y is narrower.
+    narrow = box.rotation[:, 0 if half[0] <= half[1] else 1]
+    doubled = 2.0 * np.arctan2(narrow[1], narrow[0])
+    return np.array([np.cos(doubled), np.sin(doubled)], np.float32)
+
+
+def _label(job: tuple[str, str]) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
     from automa_robot.projection import CameraProjector
 
     path, name = job
@@ -84,13 +97,16 @@ def _label(job: tuple[str, str]) -> tuple[str, np.ndarray, np.ndarray]:
     sim = task_env.env.sim
     held = np.zeros(len(states), np.int64)
     end_uv = np.zeros((len(states), 2), np.float32)
+    object_yaw = np.zeros((len(states), 2), np.float32)
     for step, state in enumerate(states):
         sim.set_state_from_flattened(state)
         sim.forward()
         held[step] = task_env.named_object_held()
         centre = task_env.object_points()[0]
-        end_uv[step] = end_point(centre, task_env.named_object_box(), projector.project)
-    return name, held, end_uv
+        box = task_env.named_object_box()
+        end_uv[step] = end_point(centre, box, projector.project)
+        object_yaw[step] = doubled_yaw(box)
+    return name, held, end_uv, object_yaw
 
 
 def turn_left(actions: np.ndarray, pose: np.ndarray) -> np.ndarray:
@@ -103,7 +119,7 @@ def turn_left(actions: np.ndarray, pose: np.ndarray) -> np.ndarray:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Copy IN to OUT with both labels in every demo."""
+    """Copy IN to OUT with the four labels in every demo."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("source", type=Path)
     parser.add_argument("out", type=Path)
@@ -124,13 +140,16 @@ def main(argv: list[str] | None = None) -> int:
             ProcessPoolExecutor(args.workers, initializer=_init, initargs=initargs) as pool,
         ):
             held_steps = total = 0
-            for done, (name, held, end_uv) in enumerate(pool.map(_label, jobs), start=1):
+            for done, (name, held, end_uv, object_yaw) in enumerate(
+                pool.map(_label, jobs), start=1
+            ):
                 group = handle["data"][name]
                 turn = turn_left(group["actions"][:], group["obs/robot0_eef_pose"][:])
                 labels = (
                     ("labels/held", held),
                     ("labels/object_end_uv", end_uv),
                     ("labels/turn", turn),
+                    ("labels/object_yaw", object_yaw),
                 )
                 for key, value in labels:
                     if key in group:
