@@ -36,6 +36,7 @@ from automa_dsl.model import (
 )
 from automa_robot.bindings import FIELD_PREFIXES
 from automa_robot.dataset import demo_names, open_dataset
+from compiler.plan import point_image
 
 FORMAT = "automa-labels/1"
 DETECTORS = ("sim", "owlvit")
@@ -71,22 +72,23 @@ def _slot_value(module: Module, slots: dict[str, str], slot: str) -> str:
 def label_camera(hierarchy: Hierarchy, module: Module, demo: Any) -> str | None:
     """The added camera whose pixels ``module``'s detect label is in; None for the dataset's.
 
-    An image input named after a camera added to the dataset (`automa data add-camera`)
-    reads that camera, and its objects are projected under ``labels/<camera>/``; every other
-    image input reads the dataset's camera, whose labels are ``labels/object_uv``.
+    The module's pixels are those of its image (`compiler.plan.point_image`). An image
+    input named after a camera added to the dataset (`automa data add-camera`) reads that
+    camera, and its objects are projected under ``labels/<camera>/``; every other image
+    input reads the dataset's camera, whose labels are ``labels/object_uv``.
     """
-    images = {item.name for item in hierarchy.inputs if isinstance(item.type, ImageType)}
-    for source in module.sources:
-        if source.name not in images:
-            continue
-        if f"labels/{source.name}/object_uv" in demo:
-            return source.name
-        if f"obs/{source.name}_image" in demo:
-            raise LabelError(
-                f"detect(...) of `{module.name}` is in pixels of camera {source.name}, and the "
-                f"dataset has its frames but not its labels; run `automa data add-camera FILE "
-                f"--camera {source.name}` to add them"
-            )
+    images = [item.name for item in hierarchy.inputs if isinstance(item.type, ImageType)]
+    image = point_image(module.source_names, images)
+    if image is None:
+        return None
+    if f"labels/{image}/object_uv" in demo:
+        return image
+    if f"obs/{image}_image" in demo:
+        raise LabelError(
+            f"detect(...) of `{module.name}` is in pixels of camera {image}, and the "
+            f"dataset has its frames but not its labels; run `automa data add-camera FILE "
+            f"--camera {image}` to add them"
+        )
     return None
 
 

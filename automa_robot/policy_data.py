@@ -169,6 +169,24 @@ def pixel_field_keys(plan: Plan) -> set[str]:
     return _field_keys(plan, "point2d")
 
 
+def pixel_field_images(plan: Plan) -> dict[str, str | None]:
+    """Each point2d `field(...)` key, with the image input whose pixels its module is in."""
+    images: dict[str, str | None] = {}
+    readers: dict[str, str] = {}
+    for head in plan.heads:
+        if head.type != "point2d" or not isinstance(head.supervision, FieldLabel):
+            continue
+        key, image = head.supervision.key, plan.point_image(head.module)
+        if key in images and images[key] != image:
+            raise PolicyDataError(
+                f"field({key}) labels `{readers[key]}` in pixels of `{images[key]}` and "
+                f"`{head.module}` in pixels of `{image}`; a recorded pixel is in one image's "
+                f"pixels, so label `{head.module}` from a field of its own image"
+            )
+        images[key], readers[key] = image, head.module
+    return images
+
+
 def category_field_keys(plan: Plan) -> set[str]:
     """The `field(...)` keys that label category modules: class indices, never z-scored."""
     return _field_keys(plan, "category")
@@ -314,7 +332,6 @@ def _record(
     steps = int(group.attrs["num_samples"])
     slots = json.loads(group.attrs["slots"])
     observations: dict[str, np.ndarray] = {}
-    scale = (1.0, 1.0)
     scales: dict[str, tuple[float, float]] = {}  # image input -> resize factor (x, y)
     for item in plan.inputs:
         key = bindings.inputs[item.name]
@@ -325,8 +342,7 @@ def _record(
             array = np.ascontiguousarray(array.transpose(0, 3, 1, 2))
             if item.name in bindings.resize:
                 height, width = bindings.resize[item.name]
-                scale = (width / array.shape[3], height / array.shape[2])
-                scales[item.name] = scale
+                scales[item.name] = (width / array.shape[3], height / array.shape[2])
                 array = _resize_images(array, (height, width))
             observations[item.name] = array
         else:
@@ -334,15 +350,13 @@ def _record(
             observations[item.name] = canonical_pose(array) if key == EEF_POSE_KEY else array
     objects: list[dict[str, tuple[float, float]]] = [{} for _ in range(steps)]
     objects_by_image: dict[str, list[dict[str, tuple[float, float]]]] = {}
-    images = [item.name for item in plan.inputs if item.type.kind == "image"]
     for module_name, module in detect_modules.items():
         target = targets.get(module_name)
         source = hierarchy.module(module.label.module)
         if target is None or source is None or not isinstance(source.label, SlotLabel):
             continue
         object_name = str(slots[source.label.slot])
-        # Its own image source, else the first image (as the compiler's point2d head scale).
-        image = next((s for s in module.source_names if s in images), images[0] if images else "")
+        image = plan.point_image(module_name) or ""
         camera = label_camera(hierarchy, module, group)
         table = (
             objects
@@ -355,10 +369,10 @@ def _record(
         for step in np.flatnonzero(target.mask):
             table[step][object_name] = (float(uv[step, 0]), float(uv[step, 1]))
     fields = {key: _field(group, key).astype(np.float32).reshape(steps, -1) for key in field_keys}
-    for key in pixel_field_keys(plan) & set(fields):
-        fields[key] = ((fields[key] + 0.5) * np.asarray(scale, dtype=np.float32) - 0.5).astype(
-            np.float32
-        )
+    for key, field_image in pixel_field_images(plan).items():
+        if key in fields:
+            factor = np.asarray(scales.get(field_image or "", (1.0, 1.0)), dtype=np.float32)
+            fields[key] = ((fields[key] + 0.5) * factor - 0.5).astype(np.float32)
     if EEF_POSE_KEY in fields and fields[EEF_POSE_KEY].shape[1] == 7:
         fields[EEF_POSE_KEY] = canonical_pose(fields[EEF_POSE_KEY])
     return DemoRecord(

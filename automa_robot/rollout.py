@@ -193,11 +193,9 @@ class Policy:
 
     def localiser_image(self, module: str) -> str:
         """The image input a localiser attends to."""
-        return next(
-            s
-            for s in self.plan.module(module).sources
-            if s in {i.name for i in self.plan.inputs} and self.plan.input(s).type.kind == "image"
-        )
+        image = self.plan.point_image(module)
+        assert image is not None, f"{module} reads no image"
+        return image
 
     def video_frame(
         self, obs: dict[str, Any], extras: dict[str, Any], caption: str | None = None

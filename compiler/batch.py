@@ -71,7 +71,7 @@ class Demos:
     read `instructions`. objects: per sample, the pixel location (u, v) of each
     named object, for `detect(...)` labels. objects_by_image: the same, by image
     input, for images from another camera than `objects` is in (a wrist camera); a
-    detect module reads the table of its image source, else `objects`. fields:
+    detect module reads the table of its image (`Plan.point_image`), else `objects`. fields:
     recorded arrays by key, for `field(KEY)`. answers: per `ask("question")`, one
     answer per sample.
     """
@@ -176,14 +176,11 @@ class _Resolver:
     def _objects(self, module: str) -> list[dict[str, tuple[float, float]]] | None:
         # Asked once per row; the module's table is the same for every row, so find it once.
         if module not in self._object_tables:
-            images = {item.name for item in self.plan.inputs if item.type.kind == "image"}
-            self._object_tables[module] = next(
-                (
-                    self.demos.objects_by_image[source]
-                    for source in self.plan.module(module).sources
-                    if source in images and source in self.demos.objects_by_image
-                ),
-                self.demos.objects,
+            image = self.plan.point_image(module)
+            self._object_tables[module] = (
+                self.demos.objects_by_image[image]
+                if image in self.demos.objects_by_image
+                else self.demos.objects
             )
         return self._object_tables[module]
 

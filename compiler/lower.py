@@ -31,6 +31,7 @@ from compiler.plan import (
     Plan,
     TargetPlan,
     TokenBlock,
+    point_image,
 )
 
 
@@ -102,9 +103,7 @@ def lower(hierarchy: Hierarchy | HierarchyGraph, mask_mode: MaskMode = "hard") -
         )
         for module in h.modules
     )
-    heads = tuple(
-        head for module in h.modules if (head := _head(h, module, input_kinds)) is not None
-    )
+    heads = tuple(head for module in h.modules if (head := _head(h, module)) is not None)
     targets = tuple(
         _target(module, layer_of, blocks, input_kinds, source_runs) for module in h.modules
     )
@@ -186,16 +185,17 @@ def _merge(blocks: dict[str, TokenBlock], names: list[str]) -> tuple[tuple[int, 
     return tuple((start, count) for start, count in runs)
 
 
-def _head(h: Hierarchy, module: Module, input_kinds: Mapping[str, str]) -> HeadPlan | None:
+def _head(h: Hierarchy, module: Module) -> HeadPlan | None:
     module_type = module.type
     head_type: HeadType
     classes: tuple[str, ...] = ()
     horizon = 1
-    scale = None
+    scale = image = None
     if isinstance(module_type, CategoryType):
         head_type, dim, classes = "category", len(module_type.classes), module_type.classes
     elif isinstance(module_type, Point2dType):
-        head_type, dim, scale = "point2d", 2, _image_scale(h, module, input_kinds)
+        head_type, dim = "point2d", 2
+        image, scale = _point_image(h, module)
     elif isinstance(module_type, VectorType):
         head_type, dim = "vector", module_type.size
     elif isinstance(module_type, ActionType):
@@ -213,18 +213,17 @@ def _head(h: Hierarchy, module: Module, input_kinds: Mapping[str, str]) -> HeadP
         classes=classes,
         horizon=horizon,
         scale=scale,
+        image=image,
         output=module.name == h.output,
     )
 
 
-def _image_scale(
-    h: Hierarchy, module: Module, input_kinds: Mapping[str, str]
-) -> tuple[int, int] | None:
-    """(width, height) of the image a point2d module reads: its own image source, else the first."""
-    images = [n for n in module.source_names if input_kinds.get(n) == "image"]
-    images += [item.name for item in h.inputs if isinstance(item.type, ImageType)]
-    if not images:
-        return None
-    image = h.input(images[0])
+def _point_image(h: Hierarchy, module: Module) -> tuple[str | None, tuple[int, int] | None]:
+    """The image a point2d module's pixels are in, and its (width, height)."""
+    images = [item.name for item in h.inputs if isinstance(item.type, ImageType)]
+    name = point_image(module.source_names, images)
+    if name is None:
+        return None, None
+    image = h.input(name)
     assert image is not None and isinstance(image.type, ImageType)
-    return (image.type.width, image.type.height)
+    return name, (image.type.width, image.type.height)

@@ -9,6 +9,7 @@ the same plan drives training, inspection and reuse.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from typing import Any, Final, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -23,6 +24,14 @@ MASK_MODES: tuple[MaskMode, ...] = ("hard", "soft", "none")
 # The loss each head type gets by default (the language's type table).
 LossKind = Literal["cross_entropy", "l1", "mse"]
 HeadType = Literal["category", "point2d", "vector", "action"]
+
+
+def point_image(sources: Sequence[str], images: Sequence[str]) -> str | None:
+    """The image whose pixels a point2d module is in: its first image source, else the first."""
+    image_set = set(images)
+    return next((name for name in sources if name in image_set), next(iter(images), None))
+
+
 DEFAULT_LOSS: dict[HeadType, LossKind] = {
     "category": "cross_entropy",
     "point2d": "l1",
@@ -133,6 +142,9 @@ class HeadPlan(_Frozen):
     scale: tuple[int, int] | None = Field(
         default=None, description="point2d: (width, height) in pixels of the image it reads"
     )
+    image: str | None = Field(
+        default=None, description="point2d: the image input whose pixels it predicts"
+    )
     output: bool = False
 
 
@@ -218,6 +230,15 @@ class Plan(_Frozen):
     def head(self, module: str) -> HeadPlan | None:
         """The head of `module`, or None for a module without one."""
         return next((head for head in self.heads if head.module == module), None)
+
+    def point_image(self, module: str) -> str | None:
+        """The image input whose pixels point2d `module` is in (None without an image)."""
+        head = self.head(module)
+        if head is not None and head.image is not None:
+            return head.image
+        # Plans saved before heads named their image: the same rule, from the layout.
+        images = [item.name for item in self.inputs if item.type.kind == "image"]
+        return point_image(self.module(module).sources, images)
 
     def target(self, module: str) -> TargetPlan:
         """The attention target of `module`."""

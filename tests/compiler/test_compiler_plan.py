@@ -155,6 +155,36 @@ def test_latent_module_has_no_head_but_a_target() -> None:
     assert plan.head("Act").dim == 2
 
 
+TWO_CAMERAS = """\
+hierarchy t {
+  instruction "reach the {object}"
+  input Lang  : text(tokens=8)
+  input Front : image(64, patch=16)
+  input Wrist : image(32, patch=16)
+  module Object   : category(red) <- Lang@label           ~ slot(object)
+  module WristLoc : point2d       <- Wrist@label, Object  ~ detect(Object)
+  module Guess    : point2d       <- Object               ~ detect(Object)
+  module Act      : action(2)     <- WristLoc, Guess      ~ action
+  output Act
+}
+"""
+
+
+def test_a_point_head_names_the_image_its_pixels_are_in() -> None:
+    plan = lower(load(TWO_CAMERAS))
+    # Its own image source; without one, the first image input (as its scale says).
+    assert (plan.head("WristLoc").image, plan.head("WristLoc").scale) == ("Wrist", (32, 32))
+    assert (plan.head("Guess").image, plan.head("Guess").scale) == ("Front", (64, 64))
+    assert plan.point_image("WristLoc") == "Wrist" and plan.point_image("Guess") == "Front"
+    # A plan saved before heads named their image gets the same answer from its layout.
+    data = json.loads(plan.to_json())
+    for head in data["heads"]:
+        del head["image"]
+    older = Plan.model_validate(data)
+    assert older.head("WristLoc").image is None
+    assert older.point_image("WristLoc") == "Wrist" and older.point_image("Guess") == "Front"
+
+
 # --- the command ------------------------------------------------------------
 
 

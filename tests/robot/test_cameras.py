@@ -104,6 +104,60 @@ def test_a_localiser_on_the_new_camera_is_labelled_in_its_pixels(with_wrist: Pat
         )
 
 
+RESIZED_FRONT = f"""hierarchy lift {{
+  instruction "lift the {{object}} block"
+  input Lang : text(tokens=16)
+  input Image : image(128, patch=16)
+  input {WRIST} : image(64, patch=16)
+  input EE : vector(7)
+  module Object : category(red) <- Lang@label ~ slot(object)
+  module FrontHand : point2d <- Image, EE ~ field(eef_uv)
+  module WristHand : point2d <- {WRIST}, EE ~ field(wrist_uv)
+  module Guess : point2d <- Object ~ detect(Object)
+  module CTRL : action(7) <- FrontHand, WristHand, Guess, EE ~ action
+  output CTRL
+}}
+"""
+
+
+def test_point_labels_are_scaled_by_their_own_image(with_wrist: Path, tmp_path: Path) -> None:
+    """Each point2d label is in its module's image: the front one resized, the wrist's not."""
+    from automa_dsl.loader import analyse_text
+    from automa_robot.labels import module_targets
+    from automa_robot.policy_data import PolicyDataError, RobotSource
+    from compiler.batch import make_batch
+    from compiler.lower import lower
+
+    data = tmp_path / "wrist-field.hdf5"
+    shutil.copyfile(with_wrist, data)
+    with h5py.File(data, "r+") as handle:
+        for name in handle["data"]:  # a stand-in pixel field of the wrist camera
+            labels = handle["data"][name]["labels"]
+            labels["wrist_uv"] = labels["eef_uv"][:]
+    hierarchy = analyse_text(RESIZED_FRONT).hierarchy
+    plan = lower(hierarchy)
+    source = RobotSource(data, hierarchy, plan, val_fraction=0.0)
+    with open_dataset(data) as handle:
+        group = handle["data/demo_0"]
+        raw = group["labels/eef_uv"][:].astype(np.float64)
+        # Guess reads no image, so it is in the first image's pixels: the front camera's.
+        targets = module_targets(hierarchy, group)
+        np.testing.assert_array_equal(targets["Guess"].target, group["labels/object_uv"][:, 0])
+    batch = make_batch(plan, source.training(), list(range(len(raw))))
+    # The front camera is 64 px in the file and 128 px as an input: centres map to (c + .5) 2 - .5.
+    np.testing.assert_allclose(batch.labels["FrontHand"].numpy(), (raw + 0.5) * 2 - 0.5, atol=1e-4)
+    np.testing.assert_allclose(batch.labels["WristHand"].numpy(), raw, atol=1e-4)
+    np.testing.assert_allclose(
+        batch.labels["Guess"].numpy(),
+        (targets["Guess"].target + 0.5) * 2 - 0.5,
+        atol=1e-4,
+    )
+    # One recorded pixel field cannot be in two images' pixels at once.
+    shared = analyse_text(RESIZED_FRONT.replace("field(wrist_uv)", "field(eef_uv)")).hierarchy
+    with pytest.raises(PolicyDataError, match=r"field\(eef_uv\) labels `FrontHand`"):
+        RobotSource(data, shared, lower(shared), val_fraction=0.0).training()
+
+
 def test_frames_without_labels_get_the_labels_alone(with_wrist: Path, tmp_path: Path) -> None:
     from automa_dsl.loader import analyse_text
     from automa_robot.labels import LabelError, module_targets
