@@ -166,7 +166,7 @@ class Policy:
     def act(
         self, obs: dict[str, Any], instruction: str, task_env: Any, attention: bool = False
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """(action in the env's units, extras: attention maps, localiser points, categories)."""
+        """(action in the env's units, extras: attention maps, points, categories, vectors)."""
         torch = self._torch
         inputs = self.inputs(obs, instruction, task_env)
         with torch.no_grad():
@@ -189,7 +189,21 @@ class Policy:
                 for head in self.plan.heads
                 if head.type == "category" and head.module in output.predictions
             }
+            extras["vectors"] = self.vector_readings(output)
         return action, extras
+
+    def vector_readings(self, output: Any) -> dict[str, list[float]]:
+        """Each field-labelled vector module's prediction, in the recorded field's units."""
+        readings = {}
+        for head in self.plan.heads:
+            key = getattr(head.supervision, "key", None)
+            stats = self.stats.get(f"field/{key}")
+            if head.type != "vector" or stats is None or head.module not in output.predictions:
+                continue
+            mean, std = z_parameters(stats)
+            value = output.predictions[head.module][0].numpy() * std + mean
+            readings[head.module] = [float(v) for v in value]
+        return readings
 
     def localiser_image(self, module: str) -> str:
         """The image input a localiser attends to."""

@@ -99,6 +99,31 @@ def test_eval_writes_trials_and_a_video(trained: Path, capsys: pytest.CaptureFix
     assert gif.n_frames >= 3 and gif.size[0] == 64 * 3
 
 
+def test_rollout_extras_read_vector_modules_in_their_fields_units(trained: Path) -> None:
+    import numpy as np
+
+    from automa_robot.policy_data import z_parameters
+    from automa_robot.rollout import Policy
+    from automa_robot.tasks import TaskEnv
+
+    policy = Policy.load(trained / "latest.ckpt")
+    task_env = TaskEnv("lift", "Panda", 128, "agentview")
+    try:
+        episode = task_env.reset(11)
+        policy.reset()
+        _, extras = policy.act(task_env.last_obs, episode.instruction, task_env, True)
+        _, plain = policy.act(task_env.last_obs, episode.instruction, task_env)
+    finally:
+        task_env.close()
+    assert "vectors" not in plain  # only traced rollouts pay for the readings
+    arm = np.asarray(extras["vectors"]["Arm"])
+    assert set(extras["vectors"]) == {"Arm"} and arm.shape == (7,)
+    # In metres, not z-units: the hand starts about a metre up, at the field's recorded height.
+    mean, std = z_parameters(policy.stats["field/robot0_eef_pose"])
+    assert arm[2] > 0.5
+    assert (np.abs(arm - mean) < 6 * std).all()
+
+
 def test_inspect_reports_table_three(
     trained: Path, lift_data: Path, capsys: pytest.CaptureFixture
 ) -> None:
