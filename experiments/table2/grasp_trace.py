@@ -10,7 +10,9 @@ evaluation log (the same episode seeds) and records, at the first close command:
   8 cm opening (the cereal box's 10 cm side) cannot be gripped near +-90;
 - *held*: whether both finger pads touched the object before the hand opened again;
 - *pixel error*: the localiser's point against the object's projected centre, at the close
-  and over the 20 steps before it, with the centimetres one pixel spans there.
+  and over the 20 steps before it, with the centimetres one pixel spans there;
+- *yaw read*: for a policy with a module labelled `field(object_yaw)`, the angle (degrees,
+  -90..90) between the way that module says the object lies and the box's narrow side.
 A rollout here is not the evaluation's own step for step (another process, another thread
 count; a closed loop amplifies the last float digit), so a logged failure can succeed here;
 rows are grouped by what happened here. Prints one line per trial and a summary by group.
@@ -37,6 +39,23 @@ def _turn_degrees(hand_rotation: np.ndarray, box: Any) -> float:
     closing = hand_rotation[:, 0]
     angle = np.degrees(np.arctan2(closing[1], closing[0]) - np.arctan2(narrow[1], narrow[0]))
     return float((angle + 90.0) % 180.0 - 90.0)
+
+
+def _yaw_module(policy: Any) -> str | None:
+    """The module labelled `field(object_yaw)`, if the policy has one."""
+    return next(
+        (h.module for h in policy.plan.heads if h.label == "field(object_yaw)"),
+        None,
+    )
+
+
+def _yaw_read_degrees(reading: list[float], box: Any) -> float:
+    """Angle between the doubled yaw a module reads and the box's narrow side, -90..90."""
+    from grasp_state import doubled_yaw
+
+    truth = doubled_yaw(box)
+    angle = np.arctan2(reading[1], reading[0]) - np.arctan2(truth[1], truth[0])
+    return float((np.degrees(angle) / 2.0 + 90.0) % 180.0 - 90.0)
 
 
 def trace_trial(policy: Any, task_env: Any, seed: int) -> dict[str, Any]:
@@ -72,6 +91,10 @@ def trace_trial(policy: Any, task_env: Any, seed: int) -> dict[str, Any]:
                 "pixel_error_before": round(float(np.mean(errors[-BEFORE_STEPS:])), 2),
                 "cm_per_pixel": round(1.0 / float(np.linalg.norm(beside - truth)), 2),
             }
+            yaw_module = _yaw_module(policy)
+            if yaw_module is not None:
+                reading = extras["vectors"][yaw_module]
+                first["yaw_read_deg"] = round(_yaw_read_degrees(reading, box), 1)
         if first is not None and "opened_at" not in first and closing and not held:
             held = expert.grasping(expert.obj)
         if first is not None and not closing and step > first["step"]:
@@ -97,7 +120,7 @@ def summarise(rows: list[dict[str, Any]]) -> list[str]:
         if not group:
             continue
         closes = [r["first_close"] for r in group]
-        cereal = [r["first_close"]["turn_deg"] for r in group if "cereal" in r["object"].lower()]
+        cereal = [r["first_close"] for r in group if "cereal" in r["object"].lower()]
         held = sum(r["held"] for r in group)
         lines.append(
             f"{label}: {len(group)} trials, held at the first close {held}, "
@@ -105,7 +128,13 @@ def summarise(rows: list[dict[str, Any]]) -> list[str]:
             f"pixel error at the close {statistics.median(c['pixel_error'] for c in closes):.2f} "
             f"(20 steps before {statistics.median(c['pixel_error_before'] for c in closes):.2f}), "
             f"{statistics.median(c['cm_per_pixel'] for c in closes):.2f} cm/px; cereal turns "
-            + (", ".join(f"{t:+.0f}" for t in cereal) or "none")
+            + (", ".join(f"{c['turn_deg']:+.0f}" for c in cereal) or "none")
+            + (
+                "; the yaw read at those closes "
+                + ", ".join(f"{c['yaw_read_deg']:+.0f}" for c in cereal)
+                if cereal and all("yaw_read_deg" in c for c in cereal)
+                else ""
+            )
         )
     return lines
 

@@ -73,3 +73,29 @@ def test_summary_counts_by_what_happened_in_the_trace(trace: ModuleType) -> None
     assert failed.endswith("cereal turns +78")
     assert solved.startswith("succeeded here: 1 trials, held at the first close 1, ")
     assert solved.endswith("cereal turns none")
+
+
+def test_yaw_read_is_measured_against_the_narrow_side(
+    trace: ModuleType, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.syspath_prepend(str(ROOT / "experiments/table2"))  # as when run as a script
+    turn = np.radians(30.0)
+    rotation = np.array(
+        [[np.cos(turn), -np.sin(turn), 0.0], [np.sin(turn), np.cos(turn), 0.0], [0, 0, 1.0]]
+    )
+    box = Box(np.zeros(3), rotation, np.array([0.05, 0.015, 0.075]))  # narrow side at 120
+
+    def doubled(degrees: float) -> list[float]:
+        return [float(np.cos(np.radians(2 * degrees))), float(np.sin(np.radians(2 * degrees)))]
+
+    assert trace._yaw_read_degrees(doubled(120.0), box) == pytest.approx(0.0, abs=1e-4)
+    assert trace._yaw_read_degrees(doubled(-60.0), box) == pytest.approx(0.0, abs=1e-4)
+    assert trace._yaw_read_degrees(doubled(150.0), box) == pytest.approx(30.0, abs=1e-4)
+    assert abs(trace._yaw_read_degrees(doubled(30.0), box)) == pytest.approx(90.0, abs=1e-4)
+
+
+def test_summary_adds_the_yaw_read_at_the_cereal_closes(trace: ModuleType) -> None:
+    row = _row(False, "cereal", 0.0, 78.0, False)
+    row["first_close"]["yaw_read_deg"] = -4.0
+    (failed,) = trace.summarise([row])
+    assert failed.endswith("cereal turns +78; the yaw read at those closes -4")
