@@ -1,4 +1,4 @@
-"""Add four labels of the grasp to a Sort dataset, from what every step recorded.
+"""Add five labels of the grasp to a Sort dataset, from what every step recorded.
 
 Usage: python experiments/table2/grasp_state.py IN.hdf5 OUT.hdf5 [--workers N]
 
@@ -25,6 +25,10 @@ collected before, along with the end point below.
   the world yaw of its narrow horizontal axis (the axis the expert closes across, chosen as
   the expert chooses it), doubled for the same reason. Unlike the turn it reads only the
   scene, so it stays true in states the expert never visited.
+- `labels/object_yaw_in_hand` (T, 2) float32: the same narrow side against the hand's own
+  closing axis now (from the recorded hand pose), (cos 2d, sin 2d): (1, 0) where the hand
+  would close across the narrow side. It is how the object lies in the wrist camera's view,
+  and the turn the hand still needs, in whatever state the hand is.
 
 Each demo's episode is reset from its seed and then set to every stored state, as
 `automa data add-camera` does; a demo whose reset names another object is refused. OUT is
@@ -118,8 +122,16 @@ def turn_left(actions: np.ndarray, pose: np.ndarray) -> np.ndarray:
     return np.stack([np.cos(doubled), np.sin(doubled)], axis=1).astype(np.float32)
 
 
+def in_hand(object_yaw: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """(T, 2) doubled yaw of the narrow side less the hand's, from (T, 7) hand poses."""
+    from grasp_yaw import hand_yaw
+
+    doubled = np.arctan2(object_yaw[:, 1], object_yaw[:, 0]) - 2.0 * hand_yaw(pose)
+    return np.stack([np.cos(doubled), np.sin(doubled)], axis=1).astype(np.float32)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Copy IN to OUT with the four labels in every demo."""
+    """Copy IN to OUT with the five labels in every demo."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("source", type=Path)
     parser.add_argument("out", type=Path)
@@ -144,12 +156,14 @@ def main(argv: list[str] | None = None) -> int:
                 pool.map(_label, jobs), start=1
             ):
                 group = handle["data"][name]
-                turn = turn_left(group["actions"][:], group["obs/robot0_eef_pose"][:])
+                pose = group["obs/robot0_eef_pose"][:]
+                turn = turn_left(group["actions"][:], pose)
                 labels = (
                     ("labels/held", held),
                     ("labels/object_end_uv", end_uv),
                     ("labels/turn", turn),
                     ("labels/object_yaw", object_yaw),
+                    ("labels/object_yaw_in_hand", in_hand(object_yaw, pose)),
                 )
                 for key, value in labels:
                     if key in group:

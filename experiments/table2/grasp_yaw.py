@@ -28,10 +28,15 @@ POSE_KEY = "obs/robot0_eef_pose"  # position, rotation vector, finger opening
 CLOSED = 0.0  # a gripper action above this closes the hand
 
 
+def hand_yaw(pose: np.ndarray) -> np.ndarray:
+    """(T,) world yaw of the hand's closing (x) axis, from (T, 7) hand poses."""
+    heading = Rotation.from_rotvec(pose[:, 3:6]).apply([1.0, 0.0, 0.0])
+    return np.arctan2(heading[:, 1], heading[:, 0])
+
+
 def next_close_yaw(actions: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(hand yaw, its yaw at the next close) at every step, from actions and hand poses."""
-    heading = Rotation.from_rotvec(pose[:, 3:6]).apply([1.0, 0.0, 0.0])
-    yaw = np.arctan2(heading[:, 1], heading[:, 0])
+    yaw = hand_yaw(pose)
     closing = actions[:, 6] > CLOSED
     # A close starts where the gripper action turns to closed.
     starts = np.flatnonzero(closing & ~np.concatenate([[False], closing[:-1]]))
