@@ -18,7 +18,7 @@ import argparse
 import numpy as np
 import torch
 
-from automa_robot.inspect import load_split, predict
+from automa_robot.inspect import SplitDemos, load_split, predict
 from automa_robot.policy_data import PolicyDataError
 from automa_robot.rollout import PolicyError
 from compiler.checkpoint import CheckpointError
@@ -38,6 +38,15 @@ def r_squared(prediction: np.ndarray, label: np.ndarray) -> list[float]:
     return scores
 
 
+def load_or_exit(checkpoint: str, dataset: str, split: str) -> SplitDemos:
+    """The checkpoint with its validation demos (or 30 training demos), or a one-line exit."""
+    try:
+        limit = TRAIN_DEMOS if split == "train" else None
+        return load_split(checkpoint, dataset, split, max_demos=limit)
+    except (PolicyError, PolicyDataError, CheckpointError) as error:
+        raise SystemExit(f"error: {error}") from None
+
+
 def main() -> None:
     """Print the table for one checkpoint and dataset."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -47,11 +56,7 @@ def main() -> None:
     parser.add_argument("--by", metavar="SLOT", help="also score the approach per slot value")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    try:
-        limit = TRAIN_DEMOS if args.split == "train" else None
-        loaded = load_split(args.checkpoint, args.dataset, args.split, max_demos=limit)
-    except (PolicyError, PolicyDataError, CheckpointError) as error:
-        raise SystemExit(f"error: {error}") from None
+    loaded = load_or_exit(args.checkpoint, args.dataset, args.split)
     records, output_name = loaded.records, loaded.plan.output
     predictions, labels = [], []
     for batch, output in predict(loaded, batch_size=256):

@@ -2,7 +2,7 @@
 
 Usage: python experiments/table2/yaw_fit.py CKPT DATASET [--split val|train]
 
-On the run's held-out demos (or 30 training demos), for each object named by the
+On the run's held-out demos (or 30 training demos, as `action_fit.py`), for each object named by the
 instruction: the median and the 90th percentile of the angle (degrees, 0..90) between the
 narrow side the module reads and the true one, over the steps before the demo's first close
 (the approach, where the hand turns) and over all steps. The label is (cos 2a, sin 2a), so
@@ -17,13 +17,10 @@ import argparse
 
 import numpy as np
 import torch
+from action_fit import load_or_exit
 
-from automa_robot.inspect import load_split, predict
-from automa_robot.policy_data import PolicyDataError, z_parameters
-from automa_robot.rollout import PolicyError
-from compiler.checkpoint import CheckpointError
-
-TRAIN_DEMOS = 30
+from automa_robot.inspect import predict
+from automa_robot.policy_data import z_parameters
 
 
 def half_angles(prediction: np.ndarray, label: np.ndarray) -> np.ndarray:
@@ -40,11 +37,7 @@ def main() -> None:
     parser.add_argument("--split", choices=("val", "train"), default="val")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    try:
-        limit = TRAIN_DEMOS if args.split == "train" else None
-        loaded = load_split(args.checkpoint, args.dataset, args.split, max_demos=limit)
-    except (PolicyError, PolicyDataError, CheckpointError) as error:
-        raise SystemExit(f"error: {error}") from None
+    loaded = load_or_exit(args.checkpoint, args.dataset, args.split)
     module = next((h.module for h in loaded.plan.heads if h.label == "field(object_yaw)"), None)
     if module is None:
         raise SystemExit(f"error: {args.checkpoint} has no module labelled field(object_yaw)")

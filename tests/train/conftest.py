@@ -7,6 +7,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
 
 import pytest  # noqa: E402
 
@@ -38,3 +39,19 @@ def train_lift(data: Path, out: Path, *flags: str) -> int:
     return automa(
         "train", str(LIFT), "--data", str(data), "--out", str(out), "--quiet", *TINY, *flags
     )
+
+
+def first_lift_step(checkpoint: Path, attention: bool = True) -> tuple[Any, dict[str, Any]]:
+    """The policy and its extras for the first step of a Lift episode (seed 11)."""
+    from automa_robot.rollout import Policy
+    from automa_robot.tasks import TaskEnv
+
+    policy = Policy.load(checkpoint)
+    task_env = TaskEnv("lift", "Panda", 128, "agentview")
+    try:
+        episode = task_env.reset(11)
+        policy.reset()
+        _, extras = policy.act(task_env.last_obs, episode.instruction, task_env, attention)
+    finally:
+        task_env.close()
+    return policy, extras

@@ -13,7 +13,7 @@ from automa_dsl.loader import load
 from automa_robot.policy_data import RobotSource, category_field_keys
 from compiler.batch import make_batch
 from compiler.lower import lower
-from tests.train.conftest import TINY, automa
+from tests.train.conftest import TINY, automa, first_lift_step
 
 CLOSING = """\
 hierarchy lift_closing {
@@ -73,17 +73,7 @@ def test_class_indices_are_not_z_scored(lift_data: Path, tmp_path: Path) -> None
     assert (out / "latest.ckpt").is_file()
 
     # In closed loop each category module's reading is there to trace.
-    from automa_robot.rollout import Policy
-    from automa_robot.tasks import TaskEnv
-
-    policy = Policy.load(out / "latest.ckpt")
-    task_env = TaskEnv("lift", "Panda", 128, "agentview")
-    try:
-        episode = task_env.reset(11)
-        policy.reset()
-        _, extras = policy.act(task_env.last_obs, episode.instruction, task_env, True)
-    finally:
-        task_env.close()
+    _, extras = first_lift_step(out / "latest.ckpt")
     assert extras["categories"]["Object"] == "red"
     assert extras["categories"]["Closing"] in ("open", "closed")
     assert set(extras["categories"]) == {"Object", "Closing"}

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from automa_robot.stages import STAGES
-from tests.train.conftest import LIFT, TINY, automa, train_lift
+from tests.train.conftest import LIFT, TINY, automa, first_lift_step, train_lift
 
 
 @pytest.fixture(scope="module")
@@ -103,18 +103,9 @@ def test_rollout_extras_read_vector_modules_in_their_fields_units(trained: Path)
     import numpy as np
 
     from automa_robot.policy_data import z_parameters
-    from automa_robot.rollout import Policy
-    from automa_robot.tasks import TaskEnv
 
-    policy = Policy.load(trained / "latest.ckpt")
-    task_env = TaskEnv("lift", "Panda", 128, "agentview")
-    try:
-        episode = task_env.reset(11)
-        policy.reset()
-        _, extras = policy.act(task_env.last_obs, episode.instruction, task_env, True)
-        _, plain = policy.act(task_env.last_obs, episode.instruction, task_env)
-    finally:
-        task_env.close()
+    policy, extras = first_lift_step(trained / "latest.ckpt")
+    _, plain = first_lift_step(trained / "latest.ckpt", attention=False)
     assert "vectors" not in plain  # only traced rollouts pay for the readings
     arm = np.asarray(extras["vectors"]["Arm"])
     assert set(extras["vectors"]) == {"Arm"} and arm.shape == (7,)
