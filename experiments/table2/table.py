@@ -106,6 +106,14 @@ VARIANTS = {
     "-6k-chunk10-openingnoise": (
         "6,000 steps, action chunks of 10, noise on the finger opening (opening_noise.toml)"
     ),
+    "-6k-chunk10-yaw": (
+        "6,000 steps, action chunks of 10, + Yaw, how the object lies (*_chunk10_yaw.hier)"
+    ),
+    "-6k-chunk10-wide": "6,000 steps, action chunks of 10, width 256 (wide.toml)",
+    "-6k-chunk10-wristyaw": (
+        "6,000 steps, action chunks of 10, + wrist camera, WristLoc and InHand, how the object "
+        "lies in the hand (*_chunk10_wristyaw.hier)"
+    ),
     "-6k-chunk10-held-end": (
         "6,000 steps, action chunks of 10, + Held and EndLoc, the cereal box's end "
         "(*_chunk10_held_end.hier)"
