@@ -60,8 +60,24 @@ class CollectConfig:
     merge_every: int = MERGE_EVERY
     action_noise: float = 0.0  # sd of the drift added to executed actions (DART); 0 is exact
     mistakes: float = 0.0  # share of episodes whose first placement or grasp misses on purpose
+    # A checkpoint that drives every episode while the state-reactive expert labels it
+    # (DAgger); every episode is kept, failed ones most of all.
+    dagger: Path | None = None
+    expert_share: float = 0.0  # with --dagger, the share of steps the expert drives instead
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.expert_share <= 1.0:
+            raise DatasetError(
+                f"expert share is a share of steps in [0, 1], got {self.expert_share}"
+            )
+        if self.dagger is not None:
+            from automa_robot.dagger import REACTIVE_TASKS
+
+            if self.task not in REACTIVE_TASKS:
+                raise DatasetError(
+                    f"--dagger needs a state-reactive expert, which {self.task!r} has not; "
+                    f"use one of: {', '.join(REACTIVE_TASKS)}"
+                )
         if not 0.0 <= self.action_noise <= MAX_ACTION_NOISE:
             raise DatasetError(
                 f"action noise must be in [0, {MAX_ACTION_NOISE}] action units, got "
@@ -73,12 +89,13 @@ class CollectConfig:
 
 @dataclass
 class Attempt:
-    """The outcome of one expert episode."""
+    """The outcome of one episode (the expert's, or with --dagger the policy's)."""
 
     episode: int
     success: bool
     steps: int
     seconds: float
+    kept: bool = False  # written to the dataset: a success, or any DAgger episode
 
 
 @dataclass
@@ -93,6 +110,7 @@ class CollectReport:
     steps: int = 0
     seconds: float = 0.0
     steps_per_demo: list[int] = field(default_factory=list)
+    dagger: str | None = None  # the policy that drove the episodes, with --dagger
 
     def as_json(self) -> dict[str, Any]:
         """The report as JSON-able data, with rates."""
@@ -155,6 +173,14 @@ def _init_worker(config: CollectConfig, meta: DatasetMeta, parent: int | None) -
         parent=parent,
         env=TaskEnv(config.task, config.robot, config.image_size, config.camera),
     )
+    if config.dagger is not None:
+        import torch
+
+        from automa_robot.rollout import Policy
+
+        # Each worker simulates and runs the policy; split the cores between them.
+        torch.set_num_threads(max(1, (os.cpu_count() or 1) // max(1, config.workers)))
+        _worker["policy"] = Policy.load(config.dagger)
 
 
 def _run_attempt(episode: int) -> Attempt:
@@ -165,12 +191,18 @@ def _run_attempt(episode: int) -> Attempt:
     config: CollectConfig = _worker["config"]
     started = time.perf_counter()
     seed = episode_seed(config.seed, episode)
-    demo = run_episode(_worker["env"], seed, config.action_noise, config.mistakes)
+    if config.dagger is not None:
+        from automa_robot.dagger import run_dagger_episode
+
+        demo = run_dagger_episode(_worker["env"], _worker["policy"], seed, config.expert_share)
+    else:
+        demo = run_episode(_worker["env"], seed, config.action_noise, config.mistakes)
     demo.episode.extra["episode"] = episode
-    if demo.success:
+    kept = demo.success or config.dagger is not None
+    if kept:
         path = parts_dir(config.out) / f"episode_{episode:08d}.h5"
         write_demo_file(path, demo, _worker["meta"])
-    return Attempt(episode, demo.success, demo.num_samples, time.perf_counter() - started)
+    return Attempt(episode, demo.success, demo.num_samples, time.perf_counter() - started, kept)
 
 
 # -- parent side ---------------------------------------------------------------------------
@@ -190,17 +222,50 @@ def _exclusive(out: Path) -> Iterator[None]:
             lock_path.unlink(missing_ok=True)
 
 
-def _check_compatible(out: Path, meta: DatasetMeta) -> None:
+def _check_compatible(out: Path, meta: DatasetMeta, dagger: bool = False) -> DatasetMeta:
+    """The meta new demos of ``out`` are written with: ``meta``, or with --dagger the file's."""
     if not out.exists():
-        return
+        return meta
     with open_dataset(out) as handle:
         have = read_meta(handle)
-    for name in ("task", "robot", "camera", "image_size", "action_noise", "mistakes"):
+    names = ["task", "robot", "camera", "image_size"]
+    if not dagger:
+        # DAgger episodes are added to the demos the policy learnt from, however those
+        # were collected; the file's settings keep describing its expert demos.
+        names += ["action_noise", "mistakes"]
+    for name in names:
         if getattr(have, name) != getattr(meta, name):
             raise DatasetError(
                 f"{out} holds {name}={getattr(have, name)!r}, not {getattr(meta, name)!r}; "
                 "use another --out to start a new dataset"
             )
+    return have if dagger else meta
+
+
+def check_dagger_policy(config: CollectConfig) -> None:
+    """DatasetError (one line) unless ``config.dagger`` is a policy that can drive this task."""
+    from automa_robot.rollout import Policy, PolicyError
+
+    assert config.dagger is not None
+    if not Path(config.dagger).is_file():
+        raise DatasetError(f"--dagger {config.dagger}: no such checkpoint; train one first")
+    try:
+        policy = Policy.load(config.dagger)
+    except PolicyError as error:
+        raise DatasetError(f"--dagger: {error}") from None
+    trained = policy.details
+    for name, value in (("task", config.task), ("camera", config.camera)):
+        if trained.get(name) != value:
+            raise DatasetError(
+                f"--dagger {config.dagger} was trained on {name} {trained.get(name)!r}, not "
+                f"{value!r}; collect with its {name}"
+            )
+    if policy.extra_cameras():
+        raise DatasetError(
+            f"--dagger {config.dagger} reads cameras {', '.join(policy.extra_cameras())} "
+            "besides the dataset's; drive with a policy on the dataset camera alone and add "
+            "the others afterwards with `automa data add-camera`"
+        )
 
 
 def _pending_parts(parts: Path, stored: set[int], workers_running: bool) -> list[Path]:
@@ -270,12 +335,19 @@ def collect(config: CollectConfig, on_attempt: ProgressHook | None = None) -> Co
     config = CollectConfig(**{**asdict(config), "out": Path(config.out)})
     config.out.parent.mkdir(parents=True, exist_ok=True)
     meta = dataset_meta(config)
+    if config.dagger is not None:
+        check_dagger_policy(config)
     with _exclusive(config.out):
-        _check_compatible(config.out, meta)
+        meta = _check_compatible(config.out, meta, dagger=config.dagger is not None)
         parts = parts_dir(config.out)
         parts.mkdir(exist_ok=True)
         have = _merge(config, meta, parts)
-        report = CollectReport(out=str(config.out), demos=have, already=have)
+        report = CollectReport(
+            out=str(config.out),
+            demos=have,
+            already=have,
+            dagger=None if config.dagger is None else str(config.dagger),
+        )
         if have < config.demos:
             seen = stored_episodes(config.out) | _failed_episodes(parts)
             first = max(seen, default=-1) + 1
@@ -311,8 +383,8 @@ def _run_attempts(
         report.attempts += 1
         report.steps += attempt.steps
         report.seconds = time.perf_counter() - started
-        if attempt.success:
-            report.successes += 1
+        report.successes += attempt.success
+        if attempt.kept:
             report.steps_per_demo.append(attempt.steps)
             have += 1
             unmerged += 1
@@ -365,7 +437,9 @@ def describe(report: CollectReport) -> str:
     rate = data["success_rate"]
     return (
         f"{report.out}: {report.demos} demos ({report.demos - report.already} new); "
-        f"{report.successes}/{report.attempts} episodes succeeded"
+        + ("the policy succeeded in " if report.dagger else "")
+        + f"{report.successes}/{report.attempts} episodes"
+        + ("" if report.dagger else " succeeded")
         + (f" ({rate:.0%})" if rate is not None else "")
         + (f", {data['mean_steps']:.0f} steps/demo" if data["mean_steps"] else "")
         + (f", {data['env_steps_per_s']:.1f} env steps/s" if data["env_steps_per_s"] else "")

@@ -97,6 +97,10 @@ def _write_demo_group(group: Any, demo: Demo) -> None:
     group.attrs["object_names"] = json.dumps(demo.episode.object_names)
     group.attrs["seed"] = demo.episode.seed
     group.attrs["episode"] = int(demo.episode.extra.get("episode", demo.episode.seed))
+    # A DAgger episode names the policy that drove it and whether that policy succeeded.
+    for key in ("policy", "policy_success"):
+        if key in demo.episode.extra:
+            group.attrs[key] = demo.episode.extra[key]
 
 
 def write_demo_file(path: Path, demo: Demo, meta: DatasetMeta) -> None:

@@ -39,7 +39,7 @@ class Demo:
         return int(self.arrays["actions"].shape[0])
 
 
-class _Recorder:
+class EpisodeRecorder:
     """Accumulates one step at a time, then stacks into arrays."""
 
     def __init__(self, task_env: TaskEnv) -> None:
@@ -171,7 +171,7 @@ def run_episode(
     out.
     """
     episode = task_env.reset(seed)
-    recorder = _Recorder(task_env)
+    recorder = EpisodeRecorder(task_env)
     expert = make_expert(task_env, draw_miss(seed, mistakes))
     noise = ActionNoise(action_noise, seed) if action_noise > 0 else None
     obs = task_env.last_obs

@@ -258,7 +258,7 @@ def grip_position(task_env: Any) -> np.ndarray:
 
 def eef_pose(task_env: Any, obs: dict[str, Any]) -> np.ndarray:
     """The 7-wide pose `collect` records as obs/robot0_eef_pose: site position, site
-    rotation as axis-angle, finger opening (automa_robot.episode._Recorder.observe)."""
+    rotation as axis-angle, finger opening (automa_robot.episode.EpisodeRecorder.observe)."""
     from scipy.spatial.transform import Rotation
 
     env = task_env.env

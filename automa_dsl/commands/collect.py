@@ -51,6 +51,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "recovers (stack tasks: the placement; lift and sort tasks: the grasp); training "
         "learns the recovery, not the miss (default 0)",
     )
+    parser.add_argument(
+        "--dagger",
+        type=Path,
+        metavar="CKPT",
+        help="let this trained policy drive and record the state-reactive expert's action at "
+        "every state it reaches (DAgger; sort tasks). Every episode is kept; point --out at "
+        "the policy's own dataset (or a copy) to aggregate, and --demos counts them all",
+    )
+    parser.add_argument(
+        "--expert-share",
+        type=float,
+        default=0.0,
+        metavar="BETA",
+        help="with --dagger, the share of steps the expert's action is stepped instead of "
+        "the policy's (DAgger's beta; default 0)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the run report as JSON")
     parser.set_defaults(handler=run)
@@ -64,7 +80,14 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError("--demos and --workers must be at least 1")
     if args.image < 16:
         raise CommandError("--image must be at least 16 (pixels per side)")
-    from automa_robot.collect import CollectConfig, collect, describe, report_json
+    from automa_robot.collect import (
+        CollectConfig,
+        check_dagger_policy,
+        collect,
+        describe,
+        report_json,
+    )
+    from automa_robot.dagger import DaggerError
     from automa_robot.dataset import DatasetError
 
     try:
@@ -80,9 +103,17 @@ def run(args: argparse.Namespace) -> int:
             merge_every=max(1, args.merge_every),
             action_noise=args.action_noise,
             mistakes=args.mistakes,
+            dagger=args.dagger,
+            expert_share=args.expert_share,
         )
     except DatasetError as error:
         raise CommandError(str(error)) from None
+    if config.dagger is not None:
+        try:
+            # Before the progress bar, so a wrong checkpoint reads as one line.
+            check_dagger_policy(config)
+        except DatasetError as error:
+            raise CommandError(str(error)) from None
     bar = None
     if not args.no_progress and not args.json:
         from tqdm import tqdm
@@ -94,15 +125,16 @@ def run(args: argparse.Namespace) -> int:
             return
         bar.n = report.demos
         rate = report.successes / report.attempts
+        who = "policy " if config.dagger else ""
         bar.set_postfix_str(
-            f"success {rate:.0%}, {report.steps / max(report.seconds, 1e-9):.0f} steps/s",
+            f"{who}success {rate:.0%}, {report.steps / max(report.seconds, 1e-9):.0f} steps/s",
             refresh=False,
         )
         bar.refresh()
 
     try:
         report = collect(config, on_attempt=progress)
-    except DatasetError as error:
+    except (DatasetError, DaggerError) as error:
         raise CommandError(str(error)) from None
     except ValueError as error:  # robosuite rejects an unknown robot or camera
         raise CommandError(f"{error}; check --robot / --camera") from None
