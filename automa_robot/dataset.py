@@ -243,8 +243,11 @@ def _summarise(path: Path) -> dict[str, Any]:
         lengths = [int(data[n].attrs["num_samples"]) for n in names]
         instructions: dict[str, int] = {}
         slot_values: dict[str, set[str]] = {}
+        driven: dict[str, list[bool]] = {}  # DAgger demos: policy -> whether each succeeded
         for name in names:
             attrs = data[name].attrs
+            if "policy" in attrs:
+                driven.setdefault(str(attrs["policy"]), []).append(bool(attrs["policy_success"]))
             text = str(attrs["instruction"])
             instructions[text] = instructions.get(text, 0) + 1
             for slot, value in json.loads(attrs["slots"]).items():
@@ -279,4 +282,8 @@ def _summarise(path: Path) -> dict[str, Any]:
             "instructions": len(instructions),
             "slot_values": {k: sorted(v) for k, v in sorted(slot_values.items())},
             "uv_convention": str(data.attrs.get("uv_convention", "")),
+            "dagger": {
+                policy: {"demos": len(outcomes), "policy_successes": sum(outcomes)}
+                for policy, outcomes in driven.items()
+            },
         }

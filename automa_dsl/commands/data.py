@@ -79,6 +79,13 @@ def run_info(args: argparse.Namespace) -> int:
             "go or grasps beside its target, then recovers; training skips the miss "
             "(`labels/imitate`)"
         )
+    for policy, counts in summary["dagger"].items():
+        print(
+            f"  {counts['demos']} demo{'' if counts['demos'] == 1 else 's'} driven by "
+            f"{policy} (DAgger; it succeeded in "
+            f"{counts['policy_successes']}): `actions` are the expert's labels, "
+            "`executed_actions` what the policy did"
+        )
     return 0
 
 

@@ -61,6 +61,13 @@ def test_dagger_episodes_join_the_policys_own_dataset(sort_run, tmp_path: Path, 
         seeds = {int(group[name].attrs["seed"]) for name in group}
         assert len(seeds) == 3  # a new scene, not a training one replayed
 
+    assert automa("data", "info", str(aggregate), "--json") == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["demos"] == 3
+    assert summary["dagger"] == {str(checkpoint): {"demos": 1, "policy_successes": 0}}
+    assert automa("data", "info", str(aggregate)) == 0
+    assert f"1 demo driven by {checkpoint} (DAgger" in capsys.readouterr().out
+
     # Training reads the aggregate: the expert's labels on the policy's states.
     status = automa(
         "train", str(SORT), "--data", str(aggregate), "--out", str(tmp_path / "again"),
