@@ -252,6 +252,15 @@ class SortExpert(WaypointExpert):
         yaw = np.arctan2(narrow_axis[1], narrow_axis[0])
         return self.home_yaw + wrap_half(yaw - self.home_yaw)
 
+    def grip_height(self, pos: np.ndarray) -> float:
+        """Where the hand closes on the object standing at ``pos``: tall ones below their top,
+        so they do not pivot out of the fingers."""
+        return float(pos[2] + min(0.0, self.extents[2] - 0.04) * 0.5)
+
+    def drop_height(self, goal: np.ndarray, hanging: float) -> float:
+        """The hand's height to let go over ``goal`` with the object ``hanging`` below it."""
+        return float(max(goal[2] + self.extents[2] + hanging + 0.03, goal[2] + 0.1))
+
     def within_reach(self, goal: np.ndarray) -> np.ndarray:
         """``goal`` pulled horizontally towards the base until within REACH."""
         offset = goal[:2] - self.base[:2]
@@ -267,9 +276,7 @@ class SortExpert(WaypointExpert):
         for _ in range(self.attempts):
             pos = self.env.object_pos(self.target)
             yaw = self.grasp_yaw()
-            height = self.extents[2]
-            # Grip tall objects below their top so they do not pivot out of the fingers.
-            grip_z = pos[2] + min(0.0, height - 0.04) * 0.5
+            grip_z = self.grip_height(pos)
             self.grip = OPEN
             yield from self.move(np.array([pos[0], pos[1], SAFE_Z]), yaw, tol=0.015)
             # The hand comes to rest on a tall object's top (the milk carton's, the cereal
@@ -299,10 +306,8 @@ class SortExpert(WaypointExpert):
         hanging = self.eef_pos()[2] - self.env.object_pos(self.target)[2]
         above = np.array([goal[0], goal[1], SAFE_Z])
         yield from self.move(above, yaw, tol=0.015, max_steps=100)
-        drop_z = goal[2] + self.extents[2] + hanging + 0.03
-        yield from self.move(
-            np.array([goal[0], goal[1], max(drop_z, goal[2] + 0.1)]), yaw, tol=0.01, max_steps=40
-        )
+        drop_z = self.drop_height(goal, hanging)
+        yield from self.move(np.array([goal[0], goal[1], drop_z]), yaw, tol=0.01, max_steps=40)
         yield from self.hold(self.eef_pos(), yaw, OPEN, 10)
         yield from self.move(above, yaw, tol=0.02, max_steps=40)
 

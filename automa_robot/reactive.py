@@ -33,8 +33,9 @@ FAR_M = 0.04  # farther than this beside the object, the hand goes back up to tr
 CLEAR_M = 0.04  # nearer than that, it corrects sideways no lower than this above the top
 STALL_M = 0.0015  # coming down less than this over STALL_STEPS steps, the hand rests on something
 AT_TOP_M = 0.01  # and it counts as resting on the object only this near the object's top or lower
-FINGERS_SHUT_M = 0.012  # a finger opening below this holds nothing
+GRIP_TOL_M = 0.007  # at the grip height within this, the hand closes (the script's tolerance)
 LATCH_M = 0.015  # once told to close, the hand keeps closing unless moved this far away
+FINGERS_SHUT_M = 0.012  # a finger opening below this holds nothing
 FINGERS_OPEN_M = 0.074  # and one above this is open (about 0.078-0.080 wide open)
 SETTLE_STEPS = 8  # steps the fingers keep squeezing before the hand lifts what they hold
 LIFTED_M = 0.02  # the object counts as lifted once this above where it was grasped
@@ -118,8 +119,7 @@ class ReactiveSortExpert(SortExpert):
                 # Rise first: carried low, the object would sweep the others over.
                 return self.action_towards(np.array([hand[0], hand[1], SAFE_Z]), yaw)
             return self.action_towards(np.array([goal[0], goal[1], SAFE_Z]), yaw)
-        hanging = hand[2] - pos[2]
-        drop_z = max(goal[2] + self.extents[2] + hanging + 0.03, goal[2] + 0.1)
+        drop_z = self.drop_height(goal, hand[2] - pos[2])
         drop = np.array([goal[0], goal[1], drop_z])
         if np.linalg.norm(drop - hand) < DROP_TOL_M or hand[2] < drop_z:
             self.grip = OPEN
@@ -131,7 +131,7 @@ class ReactiveSortExpert(SortExpert):
         hand = self.eef_pos()
         yaw = self.grasp_yaw()
         top = pos[2] + self.extents[2]
-        grip_z = pos[2] + min(0.0, self.extents[2] - 0.04) * 0.5
+        grip_z = self.grip_height(pos)
         self.grip = OPEN
         opening = self.opening()
         if opening < FINGERS_SHUT_M:
@@ -163,7 +163,7 @@ class ReactiveSortExpert(SortExpert):
             and self.descent[-1 - STALL_STEPS] - distance < STALL_M
             and hand[2] < top + AT_TOP_M
         )
-        if (stalled or distance < 0.007) and offset < ALIGNED_M:
+        if (stalled or distance < GRIP_TOL_M) and offset < ALIGNED_M:
             # Down on the object (or at the grip height): close where the hand is, as the
             # scripted expert closes where its descent stops.
             self.grip = CLOSED
