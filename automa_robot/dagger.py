@@ -75,3 +75,29 @@ def run_dagger_episode(
     success = task_env.success()
     episode.extra.update(policy=str(policy.path), policy_success=success)
     return Demo(episode=episode, success=success, arrays=recorder.arrays())
+
+
+def relabel_episode(
+    task_env: TaskEnv, seed: int, states: np.ndarray, gripper_qpos: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The expert's (actions, imitate) for a recorded episode, from its stored states alone.
+
+    The policy does not run again: each step's simulator state is restored and the expert,
+    which keeps its memory from step to step as it did when the episode was recorded, is
+    asked what it would do there. An expert improved after collection relabels the states
+    its predecessor saw.
+    """
+    task_env.reset(seed)
+    sim = task_env.env.sim
+    actions, imitate = [], []
+    expert: ReactiveSortExpert | None = None
+    for step, state in enumerate(states):
+        sim.set_state_from_flattened(state)
+        sim.forward()
+        task_env.last_obs = {**task_env.last_obs, "robot0_gripper_qpos": gripper_qpos[step]}
+        if expert is None:
+            # Built on the first recorded state, as it was when the episode began.
+            expert = reactive_expert(task_env)
+        actions.append(expert.act())
+        imitate.append(expert.imitate)
+    return np.asarray(actions, dtype=np.float32), np.asarray(imitate, dtype=np.uint8)

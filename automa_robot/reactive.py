@@ -41,6 +41,12 @@ SETTLE_STEPS = 8  # steps the fingers keep squeezing before the hand lifts what 
 LIFTED_M = 0.02  # the object counts as lifted once this above where it was grasped
 ABOVE_GOAL_M = 0.015  # a carried object is lowered once the hand is this near above the goal
 DROP_TOL_M = 0.012  # and let go once this near the drop point
+# The turn after which each object grasps the same: the can is round, the milk carton square,
+# and the bread's two sides (4.0 and 4.8 cm) both fit the open hand; only the cereal box
+# (3 by 10 cm) must be taken across its narrow side. The scripted expert turns to a mesh axis
+# that for the first three no camera can see; from a policy's state this expert turns the
+# hand only as far as the grasp needs.
+GRASP_SYMMETRY = {"can": 0.0, "milk": np.pi / 2, "bread": np.pi / 2, "cereal": np.pi}
 TIPPED = np.cos(np.radians(30.0))  # an object leaning more than this lies outside the task
 FALLING_M_S = 0.1  # an unheld object moving faster than this is still coming to rest
 
@@ -58,6 +64,10 @@ class ReactiveSortExpert(SortExpert):
         self.squeezed = 0
         self.grasped_at_z: float | None = None
         self.descent: list[float] = []  # distances to the grip point while coming down
+        # The yaw the hand comes down and closes at, fixed as the descent begins, as the script
+        # fixes it for each attempt: touched, the object turns, and a grasp yaw that followed
+        # it would have the closing hand twist.
+        self.descent_yaw: float | None = None
         # Where the hand was when the expert first said close: closing and squeezing hold
         # that point, as the script holds the pose it closed at.
         self.close_at: np.ndarray | None = None
@@ -82,6 +92,21 @@ class ReactiveSortExpert(SortExpert):
         body = self.env.obj_body_id[self.obj.name]
         return float(np.linalg.norm(self.env.sim.data.cvel[body][3:]))
 
+    def turn_target(self) -> float:
+        """The grasp yaw across the object's narrow side, the one nearest the hand's yaw now.
+
+        A two-finger grasp repeats every half turn, a square carton's every quarter, and a
+        round can's at any yaw. The script takes the one nearest the hand's start, which on
+        its own path is also the nearest; from a policy's state, the nearest asks for no
+        more turn than the grasp needs.
+        """
+        current = self._current_yaw()
+        period = GRASP_SYMMETRY.get(self.name, np.pi)
+        if period == 0.0:
+            return current
+        error = self.grasp_yaw() - current
+        return current + (error + period / 2) % period - period / 2
+
     # -- the policy -----------------------------------------------------------------------
     def act(self) -> Action:
         """The expert's action for the current state; sets ``imitate`` to whether to learn it."""
@@ -105,6 +130,7 @@ class ReactiveSortExpert(SortExpert):
             self.grasped_at_z = float(pos[2])
         self.squeezed += 1
         self.descent.clear()
+        self.descent_yaw = None
         yaw = self._current_yaw()
         hand = self.eef_pos()
         lifted = pos[2] > self.grasped_at_z + LIFTED_M
@@ -129,14 +155,16 @@ class ReactiveSortExpert(SortExpert):
     def _reaching(self) -> Action:
         pos = self.env.object_pos(self.target)
         hand = self.eef_pos()
-        yaw = self.grasp_yaw()
+        yaw = self.descent_yaw if self.descent_yaw is not None else self.turn_target()
         top = pos[2] + self.extents[2]
         grip_z = self.grip_height(pos)
         self.grip = OPEN
         opening = self.opening()
         if opening < FINGERS_SHUT_M:
-            # Shut on nothing: open where it is before moving, as after a missed grasp.
+            # Shut on nothing: open where it is before moving, as after a missed grasp; the
+            # next attempt aims afresh.
             self.close_at = None
+            self.descent_yaw = None
             return self.action_towards(hand, yaw)
         offset = float(np.linalg.norm(pos[:2] - hand[:2]))
         if self.close_at is not None and np.linalg.norm(hand - self.close_at) < LATCH_M:
@@ -150,11 +178,13 @@ class ReactiveSortExpert(SortExpert):
         turned = abs(wrap_half(self._current_yaw() - yaw)) < ALIGNED_YAW
         if offset > DESCEND_M or not turned:
             self.descent.clear()
+            self.descent_yaw = None
             self.close_at = None
             if offset > FAR_M:
                 return self.action_towards(np.array([pos[0], pos[1], SAFE_Z]), yaw)
             height = min(SAFE_Z, max(hand[2], top + CLEAR_M))
             return self.action_towards(np.array([pos[0], pos[1], height]), yaw)
+        self.descent_yaw = yaw
         bottom = np.array([pos[0], pos[1], grip_z])
         distance = float(np.linalg.norm(bottom - hand))
         self.descent.append(distance)

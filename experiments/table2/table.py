@@ -42,7 +42,15 @@ DEMO_SUFFIXES = (
     "-300demos-mistakes50",
     "-300demos-mistakes50-stopclose",
     "-300demos-mistakes50-stopclose-224px",
+    "-300demos-mistakes50-stopclose-dagger1",
+    "-300demos-mistakes50-stopclose-dagger1r",
+    "-300demos-mistakes50-stopclose-dagger2r",
 )
+# Collections relabelled afterwards (dagger_relabel.py): their demo counts are their source's.
+RELABELLED = {
+    "-300demos-mistakes50-stopclose-dagger1r": "-300demos-mistakes50-stopclose-dagger1",
+    "-300demos-mistakes50-stopclose-dagger2r": "-300demos-mistakes50-stopclose-dagger2",
+}
 # How a row on another collection of as many demos as the main rows is told apart.
 SAME_SIZE = {
     "": "first collection",
@@ -58,6 +66,18 @@ EXPERTS = {
     ),
     "-300demos-mistakes50-stopclose-224px": (
         "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), 224-px images"
+    ),
+    "-300demos-mistakes50-stopclose-dagger1": (
+        "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), + 150 DAgger "
+        "episodes of the training-seed-1 policy"
+    ),
+    "-300demos-mistakes50-stopclose-dagger1r": (
+        "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), + the same 150 "
+        "DAgger episodes relabelled with no turn the grasp does not need"
+    ),
+    "-300demos-mistakes50-stopclose-dagger2r": (
+        "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), + those 150 "
+        "DAgger episodes and 150 of the policy trained on them, relabelled so"
     ),
 }
 # Image size of a collection, where it is not 128 px.
@@ -140,7 +160,7 @@ def _split(run: str) -> tuple[str, str, str] | None:
 
 
 def _demos(task: str, data: str) -> int | None:
-    collect = _read(LOGS / f"collect_{task}{data}.json")
+    collect = _read(LOGS / f"collect_{task}{RELABELLED.get(data, data)}.json")
     return collect["demos"] if collect else None
 
 

@@ -134,3 +134,49 @@ def test_collect_refuses_dagger_where_it_cannot_label(tmp_path: Path) -> None:
         "expert share is a share of steps in [0, 1]",
     )
     assert not Path(out).exists()
+
+
+def test_relabelling_a_dagger_episode_from_its_states_gives_its_labels(sort_env) -> None:
+    from automa_robot.dagger import relabel_episode
+
+    # Half the steps the expert's, half the still policy's: the hand goes through the
+    # phases, haltingly, as under a policy.
+    demo = run_dagger_episode(sort_env, StillPolicy(), seed=8, expert_share=0.5)
+    arrays = demo.arrays
+    assert (arrays["actions"][:, -1] == CLOSED).any()
+    actions, imitate = relabel_episode(
+        sort_env, 8, arrays["states"], arrays["obs/robot0_gripper_qpos"]
+    )
+    # Recorded, the hand's site lags its joints by one physics step (robosuite reads the
+    # observation before integrating); restored, it does not. That moves a label by a
+    # fraction of a millimetre, and a threshold decision on a step or two.
+    assert np.abs(actions - arrays["actions"]).mean() < 0.01
+    assert (actions[:, -1] == arrays["actions"][:, -1]).mean() >= 0.99
+    assert (imitate == arrays["labels/imitate"]).mean() >= 0.99
+
+
+@pytest.mark.parametrize(("seed", "name", "most"), [(0, "can", 0.0), (11, "milk", np.pi / 4)])
+def test_it_asks_for_no_more_turn_than_the_grasp_needs(sort_env, seed, name, most) -> None:
+    # A round can grasps the same at any yaw and a square carton every quarter turn; asking a
+    # policy for a turn to a mesh axis it cannot see would teach it noise.
+    from automa_robot.experts import wrap_half
+
+    episode = sort_env.reset(seed)
+    assert name in episode.instruction
+    expert = ReactiveSortExpert(sort_env)
+    for yaw_offset in np.linspace(-1.5, 1.5, 7):
+        turn = wrap_half(expert.turn_target() - expert._current_yaw())
+        assert abs(turn) <= most + 1e-9
+        # The same holds wherever the hand is turned to: spin it and ask again.
+        target = expert._current_yaw() + yaw_offset
+        for _ in range(15):
+            sort_env.step(expert.action_towards(expert.eef_pos(), target))
+
+
+def test_the_cereal_box_is_still_taken_across_its_narrow_side(sort_env) -> None:
+    sort_env.reset(103)
+    expert = ReactiveSortExpert(sort_env)
+    assert expert.name == "cereal"
+    turn = expert.turn_target() - expert._current_yaw()
+    assert abs(turn) <= np.pi / 2 + 1e-9
+    assert np.isclose(np.cos(2 * expert.turn_target()), np.cos(2 * expert.grasp_yaw()))
