@@ -60,6 +60,7 @@ class CollectConfig:
     merge_every: int = MERGE_EVERY
     action_noise: float = 0.0  # sd of the drift added to executed actions (DART); 0 is exact
     mistakes: float = 0.0  # share of episodes whose first placement or grasp misses on purpose
+    grasp_turn: str = "mesh"  # Sort's expert's rule for the yaw it grasps at (GRASP_TURNS)
     # A checkpoint that drives every episode while the state-reactive expert labels it
     # (DAgger); every episode is kept, failed ones most of all.
     dagger: Path | None = None
@@ -85,6 +86,22 @@ class CollectConfig:
             )
         if not 0.0 <= self.mistakes <= 1.0:
             raise DatasetError(f"mistakes is a share of episodes in [0, 1], got {self.mistakes}")
+        from automa_robot.experts import GRASP_TURNS
+
+        if self.grasp_turn not in GRASP_TURNS:
+            raise DatasetError(
+                f"grasp turn must be one of: {', '.join(GRASP_TURNS)}; got {self.grasp_turn!r}"
+            )
+        if self.grasp_turn != "mesh" and not self.task.startswith("sort"):
+            raise DatasetError(
+                f"--grasp-turn applies to the sort tasks, whose objects differ in symmetry; "
+                f"{self.task!r} grasps cubes; leave it out"
+            )
+        if self.grasp_turn != "mesh" and self.dagger is not None:
+            raise DatasetError(
+                "--grasp-turn sets the scripted expert's rule; with --dagger the state-reactive "
+                "expert labels, and it always turns only as far as the grasp needs; leave it out"
+            )
 
 
 @dataclass
@@ -153,6 +170,7 @@ def dataset_meta(config: CollectConfig) -> DatasetMeta:
         env_args,
         config.action_noise,
         config.mistakes,
+        config.grasp_turn,
     )
 
 
@@ -196,7 +214,9 @@ def _run_attempt(episode: int) -> Attempt:
 
         demo = run_dagger_episode(_worker["env"], _worker["policy"], seed, config.expert_share)
     else:
-        demo = run_episode(_worker["env"], seed, config.action_noise, config.mistakes)
+        demo = run_episode(
+            _worker["env"], seed, config.action_noise, config.mistakes, config.grasp_turn
+        )
     demo.episode.extra["episode"] = episode
     kept = demo.success or config.dagger is not None
     if kept:
@@ -232,7 +252,7 @@ def _check_compatible(out: Path, meta: DatasetMeta, dagger: bool = False) -> Dat
     if not dagger:
         # DAgger episodes are added to the demos the policy learnt from, however those
         # were collected; the file's settings keep describing its expert demos.
-        names += ["action_noise", "mistakes"]
+        names += ["action_noise", "mistakes", "grasp_turn"]
     for name in names:
         if getattr(have, name) != getattr(meta, name):
             raise DatasetError(

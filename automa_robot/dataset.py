@@ -52,6 +52,7 @@ class DatasetMeta:
     env_args: dict[str, Any]
     action_noise: float = 0.0  # the drift executed actions carried; ``actions`` are the expert's
     mistakes: float = 0.0  # share of episodes with a deliberate miss (``labels/imitate``)
+    grasp_turn: str = "mesh"  # Sort's expert's rule for the yaw it grasps at
 
     def as_attrs(self) -> dict[str, Any]:
         """The ``data`` group's attributes for this meta."""
@@ -65,6 +66,7 @@ class DatasetMeta:
             "uv_convention": UV_CONVENTION,
             "action_noise": self.action_noise,
             "mistakes": self.mistakes,
+            "grasp_turn": self.grasp_turn,
         }
 
 
@@ -158,6 +160,7 @@ def read_meta(handle: Any) -> DatasetMeta:
         # Files written before the setting existed were collected without noise.
         action_noise=float(attrs.get("action_noise", 0.0)),
         mistakes=float(attrs.get("mistakes", 0.0)),
+        grasp_turn=str(attrs.get("grasp_turn", "mesh")),
     )
 
 
@@ -270,6 +273,7 @@ def _summarise(path: Path) -> dict[str, Any]:
             "image_size": meta.image_size,
             "action_noise": meta.action_noise,
             "mistakes": meta.mistakes,
+            "grasp_turn": meta.grasp_turn,
             "env_name": meta.env_args.get("env_name"),
             "demos": len(names),
             "total_steps": int(data.attrs.get("total", sum(lengths))),

@@ -159,7 +159,11 @@ def draw_miss(seed: int, mistakes: float) -> np.ndarray | None:
 
 
 def run_episode(
-    task_env: TaskEnv, seed: int, action_noise: float = 0.0, mistakes: float = 0.0
+    task_env: TaskEnv,
+    seed: int,
+    action_noise: float = 0.0,
+    mistakes: float = 0.0,
+    grasp_turn: str = "mesh",
 ) -> Demo:
     """Reset to ``seed``, run the expert to its end or the step limit, and record everything.
 
@@ -168,11 +172,11 @@ def run_episode(
     holds what was stepped. With ``mistakes`` (a probability) the expert first lets go
     beside the bottom cube (Stack) or closes on nothing beside the object (Lift, Sort), and
     then recovers; ``labels/imitate`` is 0 on the steps of the miss, which training leaves
-    out.
+    out. ``grasp_turn`` is Sort's rule for the yaw it grasps at (experts.GRASP_TURNS).
     """
     episode = task_env.reset(seed)
     recorder = EpisodeRecorder(task_env)
-    expert = make_expert(task_env, draw_miss(seed, mistakes))
+    expert = make_expert(task_env, draw_miss(seed, mistakes), grasp_turn)
     noise = ActionNoise(action_noise, seed) if action_noise > 0 else None
     obs = task_env.last_obs
     for step, action in enumerate(expert.actions()):

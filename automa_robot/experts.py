@@ -34,7 +34,12 @@ def wrap_quarter(angle: float) -> float:
 
 def wrap_half(angle: float) -> float:
     """``angle`` wrapped into [-pi/2, pi/2): a two-finger grasp repeats every half turn."""
-    return (angle + np.pi / 2) % np.pi - np.pi / 2
+    return wrap_period(angle, np.pi)
+
+
+def wrap_period(angle: float, period: float) -> float:
+    """``angle`` wrapped into [-period/2, period/2): the turn to the nearest equivalent yaw."""
+    return (angle + period / 2) % period - period / 2
 
 
 # A move with a stall check ends when the hand has come less than its ``stall_m`` nearer the
@@ -223,6 +228,15 @@ class CubeExpert(WaypointExpert):
 
 SAFE_Z = 1.06  # travel height: above the tallest object standing in a bin
 REACH = 0.80  # a goal farther than this from the base is pulled in
+# How Sort's expert picks the yaw it grasps at. "mesh": across the collision mesh's narrow
+# horizontal side, as every Sort dataset before the setting was collected; for the can, the
+# milk carton and the bread that axis is one no camera can see. "needed": only as far as the
+# grasp needs, by each object's symmetry (GRASP_SYMMETRY).
+GRASP_TURNS = ("mesh", "needed")
+# The turn after which each object grasps the same: the can is round, the milk carton square,
+# and the bread's two sides (4.0 and 4.8 cm) both fit the open hand; only the cereal box
+# (3 by 10 cm) must be taken across its narrow side.
+GRASP_SYMMETRY = {"can": 0.0, "milk": np.pi / 2, "bread": np.pi / 2, "cereal": np.pi}
 
 
 class SortExpert(WaypointExpert):
@@ -230,10 +244,16 @@ class SortExpert(WaypointExpert):
 
     attempts = 3
 
-    def __init__(self, task_env: TaskEnv, misgrasp: np.ndarray | None = None) -> None:
+    def __init__(
+        self, task_env: TaskEnv, misgrasp: np.ndarray | None = None, grasp_turn: str = "mesh"
+    ) -> None:
         super().__init__(task_env)
+        if grasp_turn not in GRASP_TURNS:
+            choices = ", ".join(GRASP_TURNS)
+            raise ValueError(f"grasp turn must be one of {choices}, got {grasp_turn!r}")
         # The (x, y) offset in metres beside the object of a deliberately missed first grasp.
         self.misgrasp = misgrasp
+        self.grasp_turn = grasp_turn
         self.target = self.env.target_index
         self.name = SORT_OBJECTS[self.target]
         self.obj = self.env.objects[self.target]
@@ -243,14 +263,19 @@ class SortExpert(WaypointExpert):
         # Half extents of the collision mesh's box, in the geom's own frame.
         self.extents = np.array(model.geom_aabb[self.geom_id][3:])
 
-    def grasp_yaw(self) -> float:
-        """Close across the object's narrow horizontal side, the yaw nearest home."""
+    def grasp_yaw(self, near: float | None = None) -> float:
+        """The yaw to close at across the object's narrow side, the one nearest ``near``
+        (default: home), by the expert's grasp-turn rule."""
+        reference = self.home_yaw if near is None else near
+        period = np.pi if self.grasp_turn == "mesh" else GRASP_SYMMETRY.get(self.name, np.pi)
+        if period == 0.0:
+            return reference
         # The mesh geoms are rotated inside their bodies, so read the geom's own frame.
         rot = np.array(self.env.sim.data.geom_xmat[self.geom_id]).reshape(3, 3)
         ex, ey, _ = self.extents
         narrow_axis = rot[:, 0] if ex <= ey else rot[:, 1]
         yaw = np.arctan2(narrow_axis[1], narrow_axis[0])
-        return self.home_yaw + wrap_half(yaw - self.home_yaw)
+        return reference + wrap_period(yaw - reference, period)
 
     def grip_height(self, pos: np.ndarray) -> float:
         """Where the hand closes on the object standing at ``pos``: tall ones below their top,
@@ -312,12 +337,15 @@ class SortExpert(WaypointExpert):
         yield from self.move(above, yaw, tol=0.02, max_steps=40)
 
 
-def make_expert(task_env: TaskEnv, miss: np.ndarray | None = None) -> WaypointExpert:
+def make_expert(
+    task_env: TaskEnv, miss: np.ndarray | None = None, grasp_turn: str = "mesh"
+) -> WaypointExpert:
     """The scripted expert for ``task_env``'s task, set up for its current episode.
 
     ``miss`` is the (x, y) offset of a deliberate first miss: Stack's expert lets the cube go
     that far beside the bottom one, and Lift's and Sort's go down that far beside the object.
+    ``grasp_turn`` is Sort's rule for the yaw it grasps at (GRASP_TURNS).
     """
     if task_env.spec.name.startswith("sort"):
-        return SortExpert(task_env, miss)
+        return SortExpert(task_env, miss, grasp_turn)
     return CubeExpert(task_env, miss)

@@ -41,12 +41,6 @@ SETTLE_STEPS = 8  # steps the fingers keep squeezing before the hand lifts what 
 LIFTED_M = 0.02  # the object counts as lifted once this above where it was grasped
 ABOVE_GOAL_M = 0.015  # a carried object is lowered once the hand is this near above the goal
 DROP_TOL_M = 0.012  # and let go once this near the drop point
-# The turn after which each object grasps the same: the can is round, the milk carton square,
-# and the bread's two sides (4.0 and 4.8 cm) both fit the open hand; only the cereal box
-# (3 by 10 cm) must be taken across its narrow side. The scripted expert turns to a mesh axis
-# that for the first three no camera can see; from a policy's state this expert turns the
-# hand only as far as the grasp needs.
-GRASP_SYMMETRY = {"can": 0.0, "milk": np.pi / 2, "bread": np.pi / 2, "cereal": np.pi}
 TIPPED = np.cos(np.radians(30.0))  # an object leaning more than this lies outside the task
 FALLING_M_S = 0.1  # an unheld object moving faster than this is still coming to rest
 
@@ -60,7 +54,8 @@ class ReactiveSortExpert(SortExpert):
     """
 
     def __init__(self, task_env: TaskEnv) -> None:
-        super().__init__(task_env)
+        # From a policy's state, a turn the grasp does not need is one no camera can explain.
+        super().__init__(task_env, grasp_turn="needed")
         self.squeezed = 0
         self.grasped_at_z: float | None = None
         self.descent: list[float] = []  # distances to the grip point while coming down
@@ -93,19 +88,14 @@ class ReactiveSortExpert(SortExpert):
         return float(np.linalg.norm(self.env.sim.data.cvel[body][3:]))
 
     def turn_target(self) -> float:
-        """The grasp yaw across the object's narrow side, the one nearest the hand's yaw now.
+        """The grasp yaw nearest the hand's yaw now.
 
         A two-finger grasp repeats every half turn, a square carton's every quarter, and a
-        round can's at any yaw. The script takes the one nearest the hand's start, which on
-        its own path is also the nearest; from a policy's state, the nearest asks for no
+        round can's at any yaw. The script takes the one nearest home, which on its own path
+        is also the nearest to the hand; from a policy's state, the nearest asks for no
         more turn than the grasp needs.
         """
-        current = self._current_yaw()
-        period = GRASP_SYMMETRY.get(self.name, np.pi)
-        if period == 0.0:
-            return current
-        error = self.grasp_yaw() - current
-        return current + (error + period / 2) % period - period / 2
+        return self.grasp_yaw(near=self._current_yaw())
 
     # -- the policy -----------------------------------------------------------------------
     def act(self) -> Action:

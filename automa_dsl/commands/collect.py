@@ -52,6 +52,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "learns the recovery, not the miss (default 0)",
     )
     parser.add_argument(
+        "--grasp-turn",
+        choices=("mesh", "needed"),
+        default="mesh",
+        help="sort tasks: the yaw the expert grasps at. mesh: across the collision mesh's "
+        "narrow side, which for the can, milk carton and bread no camera shows; needed: only "
+        "as far as the grasp needs (none for the round can, at most a quarter turn for the "
+        "square carton and the bread) (default mesh)",
+    )
+    parser.add_argument(
         "--dagger",
         type=Path,
         metavar="CKPT",
@@ -103,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
             merge_every=max(1, args.merge_every),
             action_noise=args.action_noise,
             mistakes=args.mistakes,
+            grasp_turn=args.grasp_turn,
             dagger=args.dagger,
             expert_share=args.expert_share,
         )

@@ -79,6 +79,11 @@ def run_info(args: argparse.Namespace) -> int:
             "go or grasps beside its target, then recovers; training skips the miss "
             "(`labels/imitate`)"
         )
+    if summary["grasp_turn"] != "mesh":
+        print(
+            f"  expert grasp turn {summary['grasp_turn']!r}: it turns the hand only as far as "
+            "each object's grasp needs"
+        )
     for policy, counts in summary["dagger"].items():
         print(
             f"  {counts['demos']} demo{'' if counts['demos'] == 1 else 's'} driven by "
