@@ -45,6 +45,7 @@ DEMO_SUFFIXES = (
     "-300demos-mistakes50-stopclose-dagger1",
     "-300demos-mistakes50-stopclose-dagger1r",
     "-300demos-mistakes50-stopclose-dagger2r",
+    "-300demos-mistakes50-stopclose-needed",
 )
 # Collections relabelled afterwards (dagger_relabel.py): their demo counts are their source's.
 RELABELLED = {
@@ -78,6 +79,10 @@ EXPERTS = {
     "-300demos-mistakes50-stopclose-dagger2r": (
         "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), + those 150 "
         "DAgger episodes and 150 of the policy trained on them, relabelled so"
+    ),
+    "-300demos-mistakes50-stopclose-needed": (
+        "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), "
+        "--grasp-turn needed"
     ),
 }
 # Image size of a collection, where it is not 128 px.
