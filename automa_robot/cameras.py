@@ -182,8 +182,9 @@ def _rendered(
         return
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
 
-    from automa_robot.pools import stop_pool, terminate_on_sigterm
+    from automa_robot.pools import CRASH_CAUSE, WorkerCrashError, stop_pool, terminate_on_sigterm
 
     context = multiprocessing.get_context("spawn")
     with terminate_on_sigterm():
@@ -195,6 +196,11 @@ def _rendered(
         )
         try:
             yield from pool.map(_render_job, jobs)
+        except BrokenProcessPool:
+            raise WorkerCrashError(
+                f"a rendering worker crashed ({CRASH_CAUSE}); the output was not written; "
+                "run the same command again"
+            ) from None
         finally:
             stop_pool(pool)
 

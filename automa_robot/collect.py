@@ -16,6 +16,7 @@ import signal
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -32,7 +33,7 @@ from automa_robot.dataset import (
     stored_episodes,
     write_demo_file,
 )
-from automa_robot.pools import stop_pool, terminate_on_sigterm
+from automa_robot.pools import CRASH_CAUSE, stop_pool, terminate_on_sigterm
 from automa_robot.sim import configure_runtime
 from automa_robot.tasks import DEFAULT_CAMERA, build_env_kwargs, env_class_name
 
@@ -43,6 +44,9 @@ MERGE_GROWTH = 4
 MERGE_INTERVAL = 120.0  # seconds after which a small dataset takes its waiting demos anyway
 FAILED_LOG = "failed.txt"
 MAX_ACTION_NOISE = 1.0  # the OSC action's own range: more noise than signal past it
+# MuJoCo's offscreen renderer now and then kills a worker (a segfault after some hundred
+# episodes); the pool is started again and the lost episodes run again, up to this often.
+MAX_WORKER_RESTARTS = 20
 
 
 @dataclass(frozen=True)
@@ -128,6 +132,7 @@ class CollectReport:
     seconds: float = 0.0
     steps_per_demo: list[int] = field(default_factory=list)
     dagger: str | None = None  # the policy that drove the episodes, with --dagger
+    worker_restarts: int = 0  # times a crashed worker pool was started again
 
     def as_json(self) -> dict[str, Any]:
         """The report as JSON-able data, with rates."""
@@ -430,25 +435,73 @@ def _run_attempts(
         return
     with terminate_on_sigterm():
         context = multiprocessing.get_context("spawn")
-        pool = ProcessPoolExecutor(
-            config.workers,
-            mp_context=context,
-            initializer=_init_worker,
-            initargs=(config, meta, os.getpid()),
-        )
-        running: set[Future] = set()
+
+        def start_pool() -> ProcessPoolExecutor:
+            return ProcessPoolExecutor(
+                config.workers,
+                mp_context=context,
+                initializer=_init_worker,
+                initargs=(config, meta, os.getpid()),
+            )
+
+        pool = start_pool()
+        running: dict[Future, int] = {}  # future -> its episode
+        lost: list[int] = []  # episodes of a crashed pool, to run again first
         try:
             while have < config.demos:
                 # Queue one episode ahead per worker, but never more than the demos still
                 # missing: an episode that finishes after the file is full is wasted work.
+                crashed = False
                 while len(running) < min(config.workers * 2, config.demos - have):
-                    running.add(pool.submit(_run_attempt, next(episodes)))
-                done, running = wait(running, return_when=FIRST_COMPLETED)
+                    episode = lost.pop(0) if lost else next(episodes)
+                    try:
+                        running[pool.submit(_run_attempt, episode)] = episode
+                    except BrokenProcessPool:
+                        crashed = True
+                        lost.append(episode)
+                        break
+                done = set() if crashed else wait(running, return_when=FIRST_COMPLETED).done
                 for future in done:
-                    record(future.result())
+                    episode = running.pop(future)
+                    try:
+                        record(future.result())
+                    except BrokenProcessPool:
+                        crashed = True
+                        lost.append(episode)
+                if crashed:
+                    lost += running.values()
+                    stop_pool(pool, set(running))
+                    running = {}
+                    lost = _rerun_or_record(sorted(set(lost)), parts, record)
+                    report.worker_restarts += 1
+                    if report.worker_restarts > MAX_WORKER_RESTARTS:
+                        raise DatasetError(
+                            f"{config.out}: collection workers crashed ({CRASH_CAUSE}) "
+                            f"{report.worker_restarts} times; the {have} demos so far are "
+                            "kept; run the same command again to collect the rest"
+                        )
+                    pool = start_pool()
         finally:
             # A worker mid-episode would otherwise finish it; its part file is disposable.
-            stop_pool(pool, running)
+            stop_pool(pool, set(running))
+
+
+def _rerun_or_record(
+    episodes: list[int], parts: Path, record: Callable[[Attempt], None]
+) -> list[int]:
+    """The lost episodes to run again: those a crashed worker had not written to a part."""
+    again = []
+    for episode in episodes:
+        part = parts / f"episode_{episode:08d}.h5"
+        if not part.exists():
+            again.append(episode)
+            continue
+        # Finished before the crash but never reported: its part is whole (temp + rename).
+        with open_dataset(part) as handle:
+            attrs = handle["data/demo_0"].attrs
+            success = bool(attrs.get("policy_success", True))
+            record(Attempt(episode, success, int(attrs["num_samples"]), 0.0, kept=True))
+    return again
 
 
 def describe(report: CollectReport) -> str:
@@ -463,6 +516,11 @@ def describe(report: CollectReport) -> str:
         + (f" ({rate:.0%})" if rate is not None else "")
         + (f", {data['mean_steps']:.0f} steps/demo" if data["mean_steps"] else "")
         + (f", {data['env_steps_per_s']:.1f} env steps/s" if data["env_steps_per_s"] else "")
+        + (
+            f"; workers crashed and were started again {report.worker_restarts} times"
+            if report.worker_restarts
+            else ""
+        )
     )
 
 

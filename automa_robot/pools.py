@@ -13,6 +13,12 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from contextlib import contextmanager
 from typing import Any
 
+CRASH_CAUSE = "MuJoCo's offscreen renderer now and then segfaults a worker"
+
+
+class WorkerCrashError(RuntimeError):
+    """A worker process died mid-task (a crash in native code, not a Python error)."""
+
 
 @contextmanager
 def terminate_on_sigterm() -> Iterator[None]:

@@ -678,8 +678,14 @@ def evaluate_policy(
         else:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
+            from concurrent.futures.process import BrokenProcessPool
 
-            from automa_robot.pools import stop_pool, terminate_on_sigterm
+            from automa_robot.pools import (
+                CRASH_CAUSE,
+                WorkerCrashError,
+                stop_pool,
+                terminate_on_sigterm,
+            )
 
             context = multiprocessing.get_context("spawn")
             per = max(1, threads // workers)
@@ -693,6 +699,16 @@ def evaluate_policy(
                 try:
                     for trial, _ in pool.map(_pool_trial, jobs):
                         record(trial)
+                except BrokenProcessPool:
+                    kept = (
+                        f"they are in {trial_log}: the same command with --resume runs the rest"
+                        if trial_log
+                        else "give --log to keep finished trials across a rerun"
+                    )
+                    raise WorkerCrashError(
+                        f"an evaluation worker crashed after {len(results)} of "
+                        f"{trials} trials ({CRASH_CAUSE}); {kept}"
+                    ) from None
                 finally:
                     # Trials cut off here are not logged; --resume runs them again.
                     stop_pool(pool)

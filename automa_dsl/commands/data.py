@@ -98,6 +98,7 @@ def run_add_camera(args: argparse.Namespace) -> int:
     """Render the camera into the dataset; one-line errors for bad input."""
     from automa_robot.cameras import add_camera
     from automa_robot.dataset import DatasetError
+    from automa_robot.pools import WorkerCrashError
 
     if args.workers < 1:
         raise CommandError("--workers must be at least 1")
@@ -118,7 +119,7 @@ def run_add_camera(args: argparse.Namespace) -> int:
         report = add_camera(
             args.file, args.camera, args.out, args.workers, on_demo=progress, relabel=args.relabel
         )
-    except DatasetError as error:
+    except (DatasetError, WorkerCrashError) as error:
         raise CommandError(str(error)) from None
     finally:
         for bar in bars:

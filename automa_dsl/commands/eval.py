@@ -56,6 +56,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate and report."""
+    from automa_robot.pools import WorkerCrashError
     from automa_robot.rollout import Policy, PolicyError, TrialLogError, evaluate_policy
     from automa_robot.stages import STAGES
     from automa_robot.tasks import TASKS
@@ -117,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
             resume=args.resume,
             overwrite=args.overwrite,
         )
-    except (PolicyError, TrialLogError) as error:
+    except (PolicyError, TrialLogError, WorkerCrashError) as error:
         raise CommandError(str(error)) from None
     except KeyboardInterrupt:
         if bar is not None:

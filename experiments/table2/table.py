@@ -81,8 +81,7 @@ EXPERTS = {
         "DAgger episodes and 150 of the policy trained on them, relabelled so"
     ),
     "-300demos-mistakes50-stopclose-needed": (
-        "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), "
-        "--grasp-turn needed"
+        "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), --grasp-turn needed"
     ),
 }
 # Image size of a collection, where it is not 128 px.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -120,3 +121,40 @@ def test_rerun_of_a_complete_file_adds_nothing(datasets, tmp_path):
     assert completed.returncode == 0, completed.stderr.decode()
     assert b'"attempts": 0' in completed.stdout
     assert out.read_bytes() == before
+
+
+def worker_pids(parent: int) -> list[int]:
+    """The pool workers (spawned processes) of ``parent``, not its resource tracker."""
+    pids = []
+    for child in Path(f"/proc/{parent}/task/{parent}/children").read_text().split():
+        cmdline = Path(f"/proc/{child}/cmdline").read_bytes()
+        if b"spawn_main" in cmdline:
+            pids.append(int(child))
+    return pids
+
+
+def test_a_crashed_worker_is_replaced_and_its_episode_run_again(tmp_path):
+    # MuJoCo's offscreen renderer now and then segfaults a worker; the collection goes on.
+    out = tmp_path / "lift.hdf5"
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    command = collect_command(out) + ["--workers", "2", "--json"]
+    process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    # Crash a worker once one demo is safe on disk, so the others are mid-episode.
+    while time.monotonic() < deadline and process.poll() is None:
+        if finished_episodes(out) and worker_pids(process.pid):
+            break
+        time.sleep(0.1)
+    assert process.poll() is None, process.communicate()[1].decode()[-2000:]
+    os.kill(worker_pids(process.pid)[0], signal.SIGSEGV)
+    stdout, stderr = process.communicate(timeout=240)
+    assert process.returncode == 0, stderr.decode()[-2000:]
+    assert b"Traceback" not in stderr
+    report = json.loads(stdout)
+    assert report["worker_restarts"] >= 1 and report["demos"] == DEMOS
+    with h5py.File(out, "r") as handle:
+        data = handle["data"]
+        episodes = [int(data[n].attrs["episode"]) for n in demo_names(handle)]
+    assert len(episodes) == DEMOS and len(set(episodes)) == DEMOS
+    # Nothing is skipped: the lost episodes ran again, so the demos are the first ones.
+    assert sorted(episodes) == list(range(DEMOS))

@@ -287,3 +287,39 @@ def test_a_terminated_evaluation_stops_its_workers(checkpoint: Path, tmp_path: P
         time.sleep(0.2)
     assert not [pid for pid in workers if _alive(pid)], "no worker outlives the evaluation"
     assert all(json.loads(line)["trial"] >= 0 for line in _lines(log))
+
+
+def test_a_crashed_worker_ends_the_evaluation_with_a_way_to_finish(
+    checkpoint: Path, tmp_path: Path
+) -> None:
+    # MuJoCo's offscreen renderer now and then segfaults a worker.
+    log = tmp_path / "eval.jsonl"
+    command = [str(Path(sys.executable).with_name("automa")), "eval", str(checkpoint)]
+    command += ["--trials", "8", "--max-steps", "40", "--workers", "2", "--log", str(log)]
+    command += ["--quiet", "--json"]
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and process.poll() is None:
+        if log.exists() and len(_lines(log)) >= 1:
+            break
+        time.sleep(0.1)
+    assert process.poll() is None, process.communicate()[1].decode()[-2000:]
+    workers = [
+        pid
+        for pid in _children(process.pid)
+        if b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()
+    ]
+    os.kill(workers[0], signal.SIGSEGV)
+    _, err = process.communicate(timeout=60)
+    message = err.decode().strip().splitlines()[-1]
+    assert process.returncode == 2, err.decode()[-2000:]
+    assert "Traceback" not in err.decode()
+    assert "an evaluation worker crashed after" in message
+    assert "the same command with --resume runs the rest" in message
+    finished = len(_lines(log))
+    assert finished < 8
+    resumed = subprocess.run(command + ["--resume"], env=env, capture_output=True, timeout=240)
+    assert resumed.returncode == 0, resumed.stderr.decode()[-2000:]
+    report = json.loads(resumed.stdout)
+    assert report["trials"] == 8 and report["resumed"] == finished
