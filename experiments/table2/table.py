@@ -46,6 +46,7 @@ DEMO_SUFFIXES = (
     "-300demos-mistakes50-stopclose-dagger1r",
     "-300demos-mistakes50-stopclose-dagger2r",
     "-300demos-mistakes50-stopclose-needed",
+    "-300demos-mistakes50-stopclose-needed-dagger1",
 )
 # Collections relabelled afterwards (dagger_relabel.py): their demo counts are their source's.
 RELABELLED = {
@@ -82,6 +83,10 @@ EXPERTS = {
     ),
     "-300demos-mistakes50-stopclose-needed": (
         "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), --grasp-turn needed"
+    ),
+    "-300demos-mistakes50-stopclose-needed-dagger1": (
+        "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), "
+        "--grasp-turn needed, + 150 DAgger episodes of the policy trained on them"
     ),
 }
 # Image size of a collection, where it is not 128 px.
