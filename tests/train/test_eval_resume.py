@@ -263,19 +263,27 @@ def _alive(pid: int) -> bool:
     return stat.exists() and stat.read_text().split(") ")[-1][:1] != "Z"
 
 
+def _eval_until_logged(
+    command: list[str], log: Path, trials: int
+) -> tuple[subprocess.Popen, dict[str, str]]:
+    """Start ``command`` and return it, still running, once ``log`` holds ``trials`` lines."""
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and process.poll() is None:
+        if log.exists() and len(_lines(log)) >= trials:
+            break
+        time.sleep(0.1)
+    assert process.poll() is None, process.communicate()[1].decode()[-2000:]
+    return process, env
+
+
 def test_a_terminated_evaluation_stops_its_workers(checkpoint: Path, tmp_path: Path) -> None:
     log = tmp_path / "eval.jsonl"
     command = [str(Path(sys.executable).with_name("automa")), "eval", str(checkpoint)]
     command += ["--trials", "40", "--workers", "2", "--log", str(log), "--quiet"]
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 120
     # Stop it once both workers have run a trial: they are mid-episode from then on.
-    while time.monotonic() < deadline and process.poll() is None:
-        if log.exists() and len(_lines(log)) >= 2:
-            break
-        time.sleep(0.2)
-    assert process.poll() is None, process.communicate()[1].decode()[-2000:]
+    process, _ = _eval_until_logged(command, log, 2)
     workers = _children(process.pid)
     assert workers, "the evaluation runs its trials in worker processes"
     process.send_signal(signal.SIGTERM)
@@ -297,14 +305,7 @@ def test_a_crashed_worker_ends_the_evaluation_with_a_way_to_finish(
     command = [str(Path(sys.executable).with_name("automa")), "eval", str(checkpoint)]
     command += ["--trials", "8", "--max-steps", "40", "--workers", "2", "--log", str(log)]
     command += ["--quiet", "--json"]
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and process.poll() is None:
-        if log.exists() and len(_lines(log)) >= 1:
-            break
-        time.sleep(0.1)
-    assert process.poll() is None, process.communicate()[1].decode()[-2000:]
+    process, env = _eval_until_logged(command, log, 1)
     workers = [
         pid
         for pid in _children(process.pid)
