@@ -47,6 +47,7 @@ DEMO_SUFFIXES = (
     "-300demos-mistakes50-stopclose-dagger2r",
     "-300demos-mistakes50-stopclose-needed",
     "-300demos-mistakes50-stopclose-needed-dagger1",
+    "-600demos-mistakes50-stopclose-needed",
 )
 # Collections relabelled afterwards (dagger_relabel.py): their demo counts are their source's.
 RELABELLED = {
@@ -87,6 +88,10 @@ EXPERTS = {
     "-300demos-mistakes50-stopclose-needed-dagger1": (
         "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), "
         "--grasp-turn needed, + 150 DAgger episodes of the policy trained on them"
+    ),
+    "-600demos-mistakes50-stopclose-needed": (
+        "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), "
+        "--grasp-turn needed, the 300-demo set's scenes and 300 more"
     ),
 }
 # Image size of a collection, where it is not 128 px.
