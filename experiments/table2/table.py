@@ -59,39 +59,32 @@ SAME_SIZE = {
     "": "first collection",
     "-recollected": "second collection",
 }
+# The collection most Sort and Stack rows start from.
+STOP_CLOSE = "collected with --mistakes 0.5, expert closes when it stops (69d4f4c)"
 # Collections made otherwise than the first one (another expert, or collect options), and how.
 EXPERTS = {
     "-300demos-homeyaw": "expert turns only to a narrow side (94a7d29)",
     "-300demos-noise10": "collected with --action-noise 0.1",
     "-300demos-mistakes50": "collected with --mistakes 0.5",
-    "-300demos-mistakes50-stopclose": (
-        "collected with --mistakes 0.5, expert closes when it stops (69d4f4c)"
-    ),
-    "-300demos-mistakes50-stopclose-224px": (
-        "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), 224-px images"
-    ),
+    "-300demos-mistakes50-stopclose": STOP_CLOSE,
+    "-300demos-mistakes50-stopclose-224px": f"{STOP_CLOSE}, 224-px images",
     "-300demos-mistakes50-stopclose-dagger1": (
-        "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), + 150 DAgger "
-        "episodes of the training-seed-1 policy"
+        f"{STOP_CLOSE}, + 150 DAgger episodes of the training-seed-1 policy"
     ),
     "-300demos-mistakes50-stopclose-dagger1r": (
-        "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), + the same 150 "
-        "DAgger episodes relabelled with no turn the grasp does not need"
+        f"{STOP_CLOSE}, + the same 150 DAgger episodes relabelled "
+        "with no turn the grasp does not need"
     ),
     "-300demos-mistakes50-stopclose-dagger2r": (
-        "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), + those 150 "
-        "DAgger episodes and 150 of the policy trained on them, relabelled so"
+        f"{STOP_CLOSE}, + those 150 DAgger episodes and "
+        "150 of the policy trained on them, relabelled so"
     ),
-    "-300demos-mistakes50-stopclose-needed": (
-        "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), --grasp-turn needed"
-    ),
+    "-300demos-mistakes50-stopclose-needed": f"{STOP_CLOSE}, --grasp-turn needed",
     "-300demos-mistakes50-stopclose-needed-dagger1": (
-        "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), "
-        "--grasp-turn needed, + 150 DAgger episodes of the policy trained on them"
+        f"{STOP_CLOSE}, --grasp-turn needed, + 150 DAgger episodes of the policy trained on them"
     ),
     "-600demos-mistakes50-stopclose-needed": (
-        "collected with --mistakes 0.5, expert closes when it stops (69d4f4c), "
-        "--grasp-turn needed, the 300-demo set's scenes and 300 more"
+        f"{STOP_CLOSE}, --grasp-turn needed, the 300-demo set's scenes and 300 more"
     ),
 }
 # Image size of a collection, where it is not 128 px.
