@@ -70,7 +70,8 @@ class DemoRecord:
     seed: int
     instruction: str
     slots: dict[str, str]
-    observations: dict[str, np.ndarray]  # by input name
+    # By input name; emptied when the records become a `Demos` (`_concat`).
+    observations: dict[str, np.ndarray]
     actions: np.ndarray
     objects: list[dict[str, tuple[float, float]]]
     fields: dict[str, np.ndarray]
@@ -420,7 +421,24 @@ def _take(values: np.ndarray, rows: np.ndarray) -> np.ndarray:
     return values if len(rows) == len(values) else values[rows]
 
 
+def _move_rows(kept: list[tuple[DemoRecord, np.ndarray]], name: str) -> np.ndarray:
+    """Every record's kept rows of observation `name` in one array, emptying the records.
+
+    Each record's array is let go as soon as it is copied, so a dataset's images are held
+    once (plus one demo), not twice, while the training set is built.
+    """
+    first = kept[0][0].observations[name]
+    out = np.empty((sum(len(rows) for _, rows in kept), *first.shape[1:]), dtype=first.dtype)
+    at = 0
+    for record, rows in kept:
+        part = _take(record.observations.pop(name), rows)
+        out[at : at + len(part)] = part
+        at += len(part)
+    return out
+
+
 def _concat(records: list[DemoRecord], plan: Plan, stats: dict[str, Stats]) -> Demos:
+    """The records' samples, normalised; their observations move into it (see `_move_rows`)."""
     if not records:
         return Demos([], {}, None, [], {})
     kept = [(r, r.kept_rows(plan.output_horizon)) for r in records]
@@ -429,7 +447,7 @@ def _concat(records: list[DemoRecord], plan: Plan, stats: dict[str, Stats]) -> D
     for item in plan.inputs:
         if item.type.kind == "text":
             continue
-        value = np.concatenate([_take(r.observations[item.name], rows) for r, rows in kept])
+        value = _move_rows(kept, item.name)
         if item.type.kind == "vector":
             mean, std = z_parameters(stats[f"obs/{item.name}"])
             value = ((value - mean) / std).astype(np.float32)
@@ -460,6 +478,19 @@ def _concat(records: list[DemoRecord], plan: Plan, stats: dict[str, Stats]) -> D
     )
 
 
+def _fingerprint(records: list[DemoRecord]) -> str:
+    """A digest of the demos' names, instructions, actions and a sample of their observations."""
+    digest = hashlib.sha256()
+    digest.update(str([r.name for r in records]).encode())
+    for record in records:
+        digest.update(record.instruction.encode())
+        digest.update(np.ascontiguousarray(record.actions).tobytes())
+        for key in sorted(record.observations):
+            value = np.ascontiguousarray(record.observations[key])
+            digest.update(value[:: max(1, len(value) // 8)].tobytes())
+    return digest.hexdigest()
+
+
 class RobotSource:
     """A robot dataset as a data source: training and validation demos, stats, metrics."""
 
@@ -488,6 +519,7 @@ class RobotSource:
         self.val_fraction = val_fraction
         self.all_seeds = sorted(r.seed for r in records)
         self.stats = self._stats()
+        self._fingerprint = _fingerprint(self.train_records)  # before the images move out
         self._train = _concat(self.train_records, plan, self.stats)
         self._val = _concat(self.val_records, plan, self.stats)
 
@@ -513,17 +545,9 @@ class RobotSource:
 
     def info(self) -> DatasetInfo:
         """The record that goes into checkpoints."""
-        digest = hashlib.sha256()
-        digest.update(str([r.name for r in self.train_records]).encode())
-        for record in self.train_records:
-            digest.update(record.instruction.encode())
-            digest.update(np.ascontiguousarray(record.actions).tobytes())
-            for key in sorted(record.observations):
-                value = np.ascontiguousarray(record.observations[key])
-                digest.update(value[:: max(1, len(value) // 8)].tobytes())
         return DatasetInfo(
             source=str(self.path),
-            fingerprint=digest.hexdigest(),
+            fingerprint=self._fingerprint,
             samples=len(self._train),
             details={
                 "kind": "robot",
@@ -557,10 +581,15 @@ def validation_metrics(model: Any, demos: Demos, batch_size: int = 128) -> dict[
     from compiler.training import evaluate
 
     found: dict[str, float] = {}
+    plan = model.plan
     if isinstance(model, PlanModel):
         found.update(evaluate(model, demos, batch_size))
+        # The output's mean absolute error is `action_l1` already; a second pass over the
+        # held-out set would double the time validation takes.
+        if f"mae/{plan.output}" in found:
+            found["action_l1"] = found[f"mae/{plan.output}"]
+            return found
     model.eval()
-    plan = model.plan
     total, count = 0.0, 0
     with torch.no_grad():
         for begin in range(0, len(demos), batch_size):
