@@ -34,6 +34,7 @@ import numpy as np
 
 from automa_dsl.model import DetectLabel, FieldLabel, Hierarchy, SlotLabel
 from automa_robot.chunks import action_chunks
+from automa_robot.memory import returning_freed_memory
 from compiler.batch import Demos
 from compiler.checkpoint import DatasetInfo, Stats
 from compiler.plan import Plan
@@ -509,19 +510,20 @@ class RobotSource:
         self.path = Path(path)
         self.plan = plan
         self.labels = Path(labels) if labels is not None else None
-        records, self.bindings, self.settings = read_demos(
-            self.path, hierarchy, plan, self.labels, max_demos, occluded_points
-        )
-        train_rows, val_rows = split_demos(len(records), val_fraction, split_seed)
-        self.train_records = [records[i] for i in train_rows]
-        self.val_records = [records[i] for i in val_rows]
-        self.split_seed = split_seed
-        self.val_fraction = val_fraction
-        self.all_seeds = sorted(r.seed for r in records)
-        self.stats = self._stats()
-        self._fingerprint = _fingerprint(self.train_records)  # before the images move out
-        self._train = _concat(self.train_records, plan, self.stats)
-        self._val = _concat(self.val_records, plan, self.stats)
+        with returning_freed_memory():
+            records, self.bindings, self.settings = read_demos(
+                self.path, hierarchy, plan, self.labels, max_demos, occluded_points
+            )
+            train_rows, val_rows = split_demos(len(records), val_fraction, split_seed)
+            self.train_records = [records[i] for i in train_rows]
+            self.val_records = [records[i] for i in val_rows]
+            self.split_seed = split_seed
+            self.val_fraction = val_fraction
+            self.all_seeds = sorted(r.seed for r in records)
+            self.stats = self._stats()
+            self._fingerprint = _fingerprint(self.train_records)  # before the images move out
+            self._train = _concat(self.train_records, plan, self.stats)
+            self._val = _concat(self.val_records, plan, self.stats)
 
     def _stats(self) -> dict[str, Stats]:
         records = self.train_records
