@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from automa_robot.memory import returning_freed_memory
 from automa_robot.policy_data import DemoRecord, PolicyDataError, _concat, read_demos, z_parameters
 from automa_robot.rollout import Policy, PolicyError
 from compiler.batch import Demos
@@ -53,7 +54,8 @@ def load_split(
         raise PolicyError("Image-BC has no modules to inspect; inspect an AutoMA or ModAttn run")
     hierarchy = read_checkpoint(checkpoint).hierarchy
     plan = policy.plan
-    records, _, _ = read_demos(Path(dataset), hierarchy, plan)
+    with returning_freed_memory():
+        records, _, _ = read_demos(Path(dataset), hierarchy, plan)
     details = policy.details
     same = _is_training_dataset(details, policy.dataset.source, dataset, records)
     if split == "auto":
@@ -73,7 +75,9 @@ def load_split(
                 f"{dataset} holds none of the run's {kind} demos; use --split all"
             )
     records = records[:max_demos]
-    return SplitDemos(policy, plan, records, _concat(records, plan, policy.stats), split)
+    with returning_freed_memory():
+        demos = _concat(records, plan, policy.stats)
+    return SplitDemos(policy, plan, records, demos, split)
 
 
 def _is_training_dataset(

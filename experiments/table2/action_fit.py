@@ -9,6 +9,8 @@ before the demo's first close ("approach") and over the rest. For a chunked CTRL
 step of each chunk is scored. `--by SLOT` adds the approach rows for each value of an
 instruction slot (Sort: `--by object`). R^2 near 1 on the training demos too means the model fits
 that dimension; low on both means it does not (it underfits), not that it overfits.
+R^2 is relative to each dataset's own spread, so a second table gives the mean absolute
+error in the controller's own action units, which compares across datasets.
 """
 
 from __future__ import annotations
@@ -84,9 +86,18 @@ def main() -> None:
     rows = [("all", np.ones_like(before)), ("approach", before), ("after", ~before)]
     group = np.array(groups)
     rows += [(f"approach, {value}", before & (group == value)) for value in sorted(set(groups))]
-    for name, mask in rows if args.by else rows[:3]:
+    listed = rows if args.by else rows[:3]
+    for name, mask in listed:
         scores = r_squared(prediction[mask], label[mask])
         print(f"| {name} | {mask.sum()} | " + " | ".join(f"{s:.2f}" for s in scores) + " |")
+    # Normalised errors times the training set's std are errors in action units.
+    std = np.asarray(loaded.policy.action_std, dtype=np.float64)[:WIDTH]
+    print("\nmean absolute error, action units")
+    print("| steps | n | " + " | ".join(NAMES) + " |")
+    print("|---" * (WIDTH + 2) + "|")
+    for name, mask in listed:
+        error = np.abs(prediction[mask] - label[mask]).mean(axis=0) * std
+        print(f"| {name} | {mask.sum()} | " + " | ".join(f"{e:.3f}" for e in error) + " |")
 
 
 if __name__ == "__main__":
