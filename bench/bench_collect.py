@@ -21,6 +21,8 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from automa_dsl.files import atomic_write_text  # noqa: E402
+
 RESULTS = Path(__file__).parent / "results" / "collect.json"
 
 
@@ -84,9 +86,7 @@ def main() -> None:
         "machine": platform.machine(),
         "rows": rows,
     }
-    temp = RESULTS.with_suffix(".json.tmp")
-    temp.write_text(json.dumps(payload, indent=2) + "\n")
-    os.replace(temp, RESULTS)
+    atomic_write_text(RESULTS, json.dumps(payload, indent=2) + "\n")
     print(f"wrote {RESULTS}")
 
 
