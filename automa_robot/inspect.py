@@ -19,7 +19,14 @@ from typing import Any
 import numpy as np
 
 from automa_robot.memory import returning_freed_memory
-from automa_robot.policy_data import DemoRecord, PolicyDataError, _concat, read_demos, z_parameters
+from automa_robot.policy_data import (
+    DemoRecord,
+    PolicyDataError,
+    _concat,
+    demo_seeds,
+    read_demos,
+    z_parameters,
+)
 from automa_robot.rollout import Policy, PolicyError
 from compiler.batch import Demos
 from compiler.plan import Plan
@@ -54,12 +61,12 @@ def load_split(
         raise PolicyError("Image-BC has no modules to inspect; inspect an AutoMA or ModAttn run")
     hierarchy = read_checkpoint(checkpoint).hierarchy
     plan = policy.plan
-    with returning_freed_memory():
-        records, _, _ = read_demos(Path(dataset), hierarchy, plan)
     details = policy.details
-    same = _is_training_dataset(details, policy.dataset.source, dataset, records)
+    stored = demo_seeds(Path(dataset))
+    same = _is_training_dataset(details, policy.dataset.source, dataset, set(stored.values()))
     if split == "auto":
         split = "val" if same and details.get("val_demos") else "all"
+    names: list[str] | None = None
     if split in ("val", "train"):
         if not same:
             raise PolicyDataError(
@@ -68,26 +75,27 @@ def load_split(
             )
         # Demo names, not positions, because a dataset grows by appending demos.
         wanted = set(details.get(f"{split}_demos", []))
-        records = [r for r in records if r.name in wanted]
-        if not records:
+        names = [name for name in stored if name in wanted]
+        if not names:
             kind = "validation" if split == "val" else "training"
             raise PolicyDataError(
                 f"{dataset} holds none of the run's {kind} demos; use --split all"
             )
-    records = records[:max_demos]
+    # Only the split's demos are read: a run's validation demos are a tenth of its dataset.
     with returning_freed_memory():
+        records, _, _ = read_demos(Path(dataset), hierarchy, plan, None, max_demos, names=names)
         demos = _concat(records, plan, policy.stats)
     return SplitDemos(policy, plan, records, demos, split)
 
 
 def _is_training_dataset(
-    details: dict[str, Any], source: str, dataset: str, records: list[DemoRecord]
+    details: dict[str, Any], source: str, dataset: str, stored_seeds: set[int]
 ) -> bool:
     """Whether `dataset` holds the run's demos: every episode seed it trained on, or its path."""
     seeds = details.get("demo_seeds")
     if seeds:
         # Seeds name episodes; demo names (demo_0, ...) repeat in every dataset.
-        return set(seeds) <= {record.seed for record in records}
+        return set(seeds) <= stored_seeds
     resolved = Path(dataset).resolve()
     return (
         Path(details.get("source", "")).resolve() == resolved or Path(source).resolve() == resolved

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -212,8 +213,9 @@ def read_demos(
     labels: Path | None = None,
     max_demos: int | None = None,
     occluded_points: bool = False,
+    names: Collection[str] | None = None,
 ) -> tuple[list[DemoRecord], Bindings, dict[str, Any]]:
-    """Every demo of the dataset as arrays for `plan`, with the dataset's settings.
+    """Every demo of the dataset (or those of `names`) as arrays for `plan`, with its settings.
 
     With `occluded_points`, a simulator detect label also counts where its object is in frame
     but hidden (by default only where it is seen).
@@ -229,7 +231,8 @@ def read_demos(
     label_handle = None
     try:
         meta = read_meta(handle)
-        names = demo_names(handle)
+        wanted = None if names is None else set(names)
+        names = [n for n in demo_names(handle) if wanted is None or n in wanted]
         if max_demos is not None:
             names = names[:max_demos]
         if not names:
@@ -280,6 +283,25 @@ def read_demos(
         handle.close()
         if label_handle is not None:
             label_handle.close()
+
+
+def demo_seeds(path: Path) -> dict[str, int]:
+    """The episode seed of every demo of the dataset, by demo name, reading no arrays."""
+    from automa_robot.dataset import DatasetError, demo_names, open_dataset
+
+    try:
+        handle = open_dataset(Path(path))
+    except DatasetError as error:
+        raise PolicyDataError(f"{error}; pass a dataset written by `automa collect`") from None
+    try:
+        return {n: int(handle["data"][n].attrs.get("seed", -1)) for n in demo_names(handle)}
+    except (KeyError, OSError) as error:
+        raise PolicyDataError(
+            f"{path}: damaged or incomplete dataset ({type(error).__name__}: {error}); "
+            "collect it again"
+        ) from None
+    finally:
+        handle.close()
 
 
 def _open_labels(path: Path, hierarchy: Hierarchy) -> Any:

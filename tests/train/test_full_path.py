@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -138,6 +139,26 @@ def test_inspect_reports_table_three(
     assert report["split"] == "train" and report["demos"] == 1
     assert automa(*args, "--split", "all") == 0
     assert json.loads(capsys.readouterr().out)["demos"] == 2
+
+
+def test_inspect_reads_only_the_demos_of_its_split(
+    trained: Path, lift_data: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import automa_robot.inspect as inspect_module
+
+    read: list[str] = []
+    original = inspect_module.read_demos
+
+    def counting(*args: Any, **kwargs: Any) -> Any:
+        records, bindings, settings = original(*args, **kwargs)
+        read.extend(record.name for record in records)
+        return records, bindings, settings
+
+    monkeypatch.setattr(inspect_module, "read_demos", counting)
+    loaded = inspect_module.load_split(str(trained / "latest.ckpt"), str(lift_data), "val")
+    assert [record.name for record in loaded.records] == loaded.policy.details["val_demos"]
+    assert read == loaded.policy.details["val_demos"]  # the training demo is never read
+    assert len(loaded.demos) == len(loaded.records[0].actions)
 
 
 def test_inspect_text_shows_the_majority_class_rate() -> None:
