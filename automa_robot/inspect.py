@@ -22,9 +22,9 @@ from automa_robot.memory import returning_freed_memory
 from automa_robot.policy_data import (
     DemoRecord,
     PolicyDataError,
-    _concat,
     demo_seeds,
     read_demos,
+    records_to_samples,
     z_parameters,
 )
 from automa_robot.rollout import Policy, PolicyError
@@ -84,7 +84,7 @@ def load_split(
     # Only the split's demos are read: a run's validation demos are a tenth of its dataset.
     with returning_freed_memory():
         records, _, _ = read_demos(Path(dataset), hierarchy, plan, None, max_demos, names=names)
-        demos = _concat(records, plan, policy.stats)
+        demos = records_to_samples(records, plan, policy.stats)
     return SplitDemos(policy, plan, records, demos, split)
 
 

@@ -72,7 +72,7 @@ class DemoRecord:
     seed: int
     instruction: str
     slots: dict[str, str]
-    # By input name; emptied when the records become a `Demos` (`_concat`).
+    # By input name; emptied when the records become a `Demos` (`records_to_samples`).
     observations: dict[str, np.ndarray]
     actions: np.ndarray
     objects: list[dict[str, tuple[float, float]]]
@@ -460,8 +460,8 @@ def _move_rows(kept: list[tuple[DemoRecord, np.ndarray]], name: str) -> np.ndarr
     return out
 
 
-def _concat(records: list[DemoRecord], plan: Plan, stats: dict[str, Stats]) -> Demos:
-    """The records' samples, normalised; their observations move into it (see `_move_rows`)."""
+def records_to_samples(records: list[DemoRecord], plan: Plan, stats: dict[str, Stats]) -> Demos:
+    """The records as normalised samples for `plan`; their observations move in (`_move_rows`)."""
     if not records:
         return Demos([], {}, None, [], {})
     kept = [(r, r.kept_rows(plan.output_horizon)) for r in records]
@@ -544,8 +544,8 @@ class RobotSource:
             self.all_seeds = sorted(r.seed for r in records)
             self.stats = self._stats()
             self._fingerprint = _fingerprint(self.train_records)  # before the images move out
-            self._train = _concat(self.train_records, plan, self.stats)
-            self._val = _concat(self.val_records, plan, self.stats)
+            self._train = records_to_samples(self.train_records, plan, self.stats)
+            self._val = records_to_samples(self.val_records, plan, self.stats)
 
     def _stats(self) -> dict[str, Stats]:
         records = self.train_records
