@@ -206,6 +206,21 @@ def _resize_images(images: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return out.round().clamp(0, 255).to(torch.uint8).numpy()
 
 
+def _open_dataset(path: Path) -> Any:
+    from automa_robot.dataset import DatasetError, open_dataset
+
+    try:
+        return open_dataset(Path(path))
+    except DatasetError as error:
+        raise PolicyDataError(f"{error}; pass a dataset written by `automa collect`") from None
+
+
+def _damaged(path: Path, error: Exception) -> PolicyDataError:
+    return PolicyDataError(
+        f"{path}: damaged or incomplete dataset ({type(error).__name__}: {error}); collect it again"
+    )
+
+
 def read_demos(
     path: Path,
     hierarchy: Hierarchy,
@@ -220,14 +235,11 @@ def read_demos(
     With `occluded_points`, a simulator detect label also counts where its object is in frame
     but hidden (by default only where it is seen).
     """
-    from automa_robot.dataset import DatasetError, demo_names, open_dataset, read_meta
+    from automa_robot.dataset import demo_names, read_meta
     from automa_robot.labels import LabelError, module_targets
     from automa_robot.projection import in_frame
 
-    try:
-        handle = open_dataset(Path(path))
-    except DatasetError as error:
-        raise PolicyDataError(f"{error}; pass a dataset written by `automa collect`") from None
+    handle = _open_dataset(path)
     label_handle = None
     try:
         meta = read_meta(handle)
@@ -275,10 +287,7 @@ def read_demos(
         }
         return records, bindings, settings
     except (KeyError, OSError) as error:
-        raise PolicyDataError(
-            f"{path}: damaged or incomplete dataset ({type(error).__name__}: {error}); "
-            "collect it again"
-        ) from None
+        raise _damaged(path, error) from None
     finally:
         handle.close()
         if label_handle is not None:
@@ -287,19 +296,13 @@ def read_demos(
 
 def demo_seeds(path: Path) -> dict[str, int]:
     """The episode seed of every demo of the dataset, by demo name, reading no arrays."""
-    from automa_robot.dataset import DatasetError, demo_names, open_dataset
+    from automa_robot.dataset import demo_names
 
-    try:
-        handle = open_dataset(Path(path))
-    except DatasetError as error:
-        raise PolicyDataError(f"{error}; pass a dataset written by `automa collect`") from None
+    handle = _open_dataset(path)
     try:
         return {n: int(handle["data"][n].attrs.get("seed", -1)) for n in demo_names(handle)}
     except (KeyError, OSError) as error:
-        raise PolicyDataError(
-            f"{path}: damaged or incomplete dataset ({type(error).__name__}: {error}); "
-            "collect it again"
-        ) from None
+        raise _damaged(path, error) from None
     finally:
         handle.close()
 
