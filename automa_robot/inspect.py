@@ -18,7 +18,6 @@ from typing import Any
 
 import numpy as np
 
-from automa_robot.memory import returning_freed_memory
 from automa_robot.policy_data import (
     DemoRecord,
     PolicyDataError,
@@ -82,9 +81,8 @@ def load_split(
                 f"{dataset} holds none of the run's {kind} demos; use --split all"
             )
     # Only the split's demos are read: a run's validation demos are a tenth of its dataset.
-    with returning_freed_memory():
-        records, _, _ = read_demos(Path(dataset), hierarchy, plan, None, max_demos, names=names)
-        demos = records_to_samples(records, plan, policy.stats)
+    records, _, _ = read_demos(Path(dataset), hierarchy, plan, None, max_demos, names=names)
+    demos = records_to_samples(records, plan, policy.stats)
     return SplitDemos(policy, plan, records, demos, split)
 
 

@@ -8,12 +8,15 @@ back to the system: loading 600 Sort demos (6.6 GB of images) peaked at 14 GB. W
 `returning_freed_memory` is active, blocks of 1 MiB and more are mapped on their own and
 returned when freed; on leaving, the threshold is set to glibc's own upper bound for it
 (what it grows to by itself) and the heap is trimmed. Elsewhere than glibc it does nothing.
+`automa_robot.policy_data` reads demos and builds samples under it (as a decorator), so every
+caller of those gets it; the two do not nest.
 """
 
 from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -22,6 +25,7 @@ WHILE_LOADING = 1 << 20
 AFTERWARDS = 32 << 20  # DEFAULT_MMAP_THRESHOLD_MAX on 64-bit glibc
 
 
+@functools.cache  # find_library runs ldconfig in a subprocess
 def _glibc() -> ctypes.CDLL | None:
     name = ctypes.util.find_library("c")
     if name is None:

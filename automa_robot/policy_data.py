@@ -221,6 +221,7 @@ def _damaged(path: Path, error: Exception) -> PolicyDataError:
     )
 
 
+@returning_freed_memory()
 def read_demos(
     path: Path,
     hierarchy: Hierarchy,
@@ -463,6 +464,7 @@ def _move_rows(kept: list[tuple[DemoRecord, np.ndarray]], name: str) -> np.ndarr
     return out
 
 
+@returning_freed_memory()
 def records_to_samples(records: list[DemoRecord], plan: Plan, stats: dict[str, Stats]) -> Demos:
     """The records as normalised samples for `plan`; their observations move in (`_move_rows`)."""
     if not records:
@@ -535,20 +537,19 @@ class RobotSource:
         self.path = Path(path)
         self.plan = plan
         self.labels = Path(labels) if labels is not None else None
-        with returning_freed_memory():
-            records, self.bindings, self.settings = read_demos(
-                self.path, hierarchy, plan, self.labels, max_demos, occluded_points
-            )
-            train_rows, val_rows = split_demos(len(records), val_fraction, split_seed)
-            self.train_records = [records[i] for i in train_rows]
-            self.val_records = [records[i] for i in val_rows]
-            self.split_seed = split_seed
-            self.val_fraction = val_fraction
-            self.all_seeds = sorted(r.seed for r in records)
-            self.stats = self._stats()
-            self._fingerprint = _fingerprint(self.train_records)  # before the images move out
-            self._train = records_to_samples(self.train_records, plan, self.stats)
-            self._val = records_to_samples(self.val_records, plan, self.stats)
+        records, self.bindings, self.settings = read_demos(
+            self.path, hierarchy, plan, self.labels, max_demos, occluded_points
+        )
+        train_rows, val_rows = split_demos(len(records), val_fraction, split_seed)
+        self.train_records = [records[i] for i in train_rows]
+        self.val_records = [records[i] for i in val_rows]
+        self.split_seed = split_seed
+        self.val_fraction = val_fraction
+        self.all_seeds = sorted(r.seed for r in records)
+        self.stats = self._stats()
+        self._fingerprint = _fingerprint(self.train_records)  # before the images move out
+        self._train = records_to_samples(self.train_records, plan, self.stats)
+        self._val = records_to_samples(self.val_records, plan, self.stats)
 
     def _stats(self) -> dict[str, Stats]:
         records = self.train_records

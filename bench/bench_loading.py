@@ -14,7 +14,6 @@ Without --data it collects `--demos` Lift demos at 128 px into a temporary direc
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import platform
@@ -43,12 +42,13 @@ def _resident_gb() -> float:
 
 def load_once(data: str, hierarchy_path: str, arm: str, max_demos: int | None) -> dict[str, float]:
     """Load `data` for the hierarchy's plan in this process; memory and seconds."""
+    import automa_robot.memory as memory
     import automa_robot.policy_data as policy_data
     from automa_dsl.loader import load
     from compiler.lower import lower
 
     if arm == "glibc":
-        policy_data.returning_freed_memory = contextlib.nullcontext  # type: ignore[assignment]
+        memory._glibc = lambda: None  # type: ignore[assignment]  # the rule then does nothing
     hierarchy = load(hierarchy_path)
     before = _resident_gb()
     started = time.perf_counter()
