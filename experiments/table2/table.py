@@ -48,6 +48,7 @@ DEMO_SUFFIXES = (
     "-300demos-mistakes50-stopclose-needed",
     "-300demos-mistakes50-stopclose-needed-dagger1",
     "-600demos-mistakes50-stopclose-needed",
+    "-900demos-mistakes50-stopclose-needed",
 )
 # Collections relabelled afterwards (dagger_relabel.py): their demo counts are their source's.
 RELABELLED = {
@@ -85,6 +86,9 @@ EXPERTS = {
     ),
     "-600demos-mistakes50-stopclose-needed": (
         f"{STOP_CLOSE}, --grasp-turn needed, the 300-demo set's scenes and 300 more"
+    ),
+    "-900demos-mistakes50-stopclose-needed": (
+        f"{STOP_CLOSE}, --grasp-turn needed, the 600-demo set's scenes and 300 more"
     ),
 }
 # Image size of a collection, where it is not 128 px.
