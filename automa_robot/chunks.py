@@ -15,6 +15,7 @@ from collections import deque
 import numpy as np
 
 # ACT's weights: w_i = exp(-DECAY * i), i = 0 for the oldest chunk still covering the step.
+# A positive decay trusts the oldest chunk most, a negative one the newest; near 0 all alike.
 DECAY = 0.01
 
 
@@ -53,5 +54,7 @@ class ChunkEnsemble:
         # The chunk made k steps ago (k = len - 1 - position) covers now with its row k.
         count = len(self._chunks)
         rows = np.stack([c[count - 1 - position] for position, c in enumerate(self._chunks)])
-        weights = np.exp(-self.decay * np.arange(count))
+        exponents = -self.decay * np.arange(count)
+        # Shifted by their largest so that a steep decay (either sign) cannot overflow.
+        weights = np.exp(exponents - exponents.max())
         return (weights[:, None] * rows).sum(0) / weights.sum()

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from automa_robot.chunks import ChunkEnsemble
+from automa_robot.chunks import DECAY, ChunkEnsemble
 from automa_robot.policy_data import EEF_POSE_KEY, canonical_pose, z_parameters
 from automa_robot.stages import StageTracker, stage_counts
 
@@ -61,7 +61,9 @@ class TrialLogError(ValueError):
 class Policy:
     """A trained policy with everything it needs to act on live observations."""
 
-    def __init__(self, model: Any, dataset: Any, kind: str, path: str) -> None:
+    def __init__(
+        self, model: Any, dataset: Any, kind: str, path: str, ensemble_decay: float = DECAY
+    ) -> None:
         import torch
 
         self.model = model.eval()
@@ -90,7 +92,7 @@ class Policy:
             )
         ]
         self.horizon = self.plan.output_horizon
-        self.ensemble = ChunkEnsemble(self.horizon)
+        self.ensemble = ChunkEnsemble(self.horizon, ensemble_decay)
         self._torch = torch
 
     def extra_cameras(self) -> tuple[str, ...]:
@@ -107,7 +109,7 @@ class Policy:
         self.ensemble.reset()
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> Policy:
+    def load(cls, path: str | os.PathLike[str], ensemble_decay: float = DECAY) -> Policy:
         """Read a checkpoint written by `automa train --data`."""
         from compiler.baselines import BaselineCheckpointError, is_baseline_file, load_baseline
         from compiler.checkpoint import CheckpointError, DatasetInfo, read_checkpoint
@@ -120,14 +122,14 @@ class Policy:
             except BaselineCheckpointError as error:
                 raise PolicyError(str(error)) from None
             dataset = DatasetInfo.model_validate(meta["dataset"])
-            return cls(model, dataset, "image-bc", name)
+            return cls(model, dataset, "image-bc", name, ensemble_decay)
         try:
             checkpoint = read_checkpoint(name)
             model = checkpoint.build_model()
         except CheckpointError as error:
             raise PolicyError(str(error)) from None
         kind = "modattn" if checkpoint.plan.mask_mode == "none" else "automa"
-        return cls(model, checkpoint.meta.dataset, kind, name)
+        return cls(model, checkpoint.meta.dataset, kind, name, ensemble_decay)
 
     # -- observations -> inputs -----------------------------------------------------
     def inputs(self, obs: dict[str, Any], instruction: str, task_env: Any) -> dict[str, Any]:
@@ -369,6 +371,9 @@ class Trial:
     # The hand's nearest approach to the object's box, which `reached` is scored on; None in
     # logs scored by the distance to the object's centre alone.
     gap_cm: float | None = None
+    # The chunk ensemble's decay (`automa eval --ensemble-decay`); None in older logs, which
+    # all ran the default.
+    ensemble_decay: float | None = None
 
 
 @dataclass
@@ -391,6 +396,7 @@ class EvalReport:
     trial_log: str | None
     videos: list[str] = field(default_factory=list)
     action_horizon: int = 1  # steps per predicted chunk; above 1 the chunks are ensembled
+    ensemble_decay: float = DECAY  # how the chunks covering a step are weighted (chunks.py)
     resumed: int = 0  # trials taken from an earlier run's log (`--resume`), not rerun
     stages: dict[str, int] = field(default_factory=dict)  # trials that got as far as each
 
@@ -425,12 +431,15 @@ def policy_id(checkpoint: str | os.PathLike[str]) -> str:
     return digest.hexdigest()[:16]
 
 
-def resume_trials(path: str | os.PathLike[str], seeds: list[int], policy: str) -> list[Trial]:
+def resume_trials(
+    path: str | os.PathLike[str], seeds: list[int], policy: str, ensemble_decay: float = DECAY
+) -> list[Trial]:
     """The trials of an earlier run's log that this evaluation would run the same way.
 
-    Trial i must have been run with this evaluation's i-th seed and, where the log says
-    which policy ran it, with this checkpoint. A last line cut off by a killed run is
-    dropped (that trial runs again); anything else that does not fit is an error.
+    Trial i must have been run with this evaluation's i-th seed, with its ensemble decay
+    and, where the log says which policy ran it, with this checkpoint. A last line cut off
+    by a killed run is dropped (that trial runs again); anything else that does not fit is
+    an error.
     """
     log = Path(path)
     if not log.exists():
@@ -470,6 +479,12 @@ def resume_trials(path: str | os.PathLike[str], seeds: list[int], policy: str) -
                 f"{where} was run by another checkpoint ({trial.policy_id}, this one is "
                 f"{policy}); give this evaluation its own --log, or --overwrite starts over"
             )
+        logged_decay = DECAY if trial.ensemble_decay is None else trial.ensemble_decay
+        if logged_decay != ensemble_decay:
+            raise TrialLogError(
+                f"{where} ran with --ensemble-decay {logged_decay:g}, this evaluation's is "
+                f"{ensemble_decay:g}; give this evaluation its own --log, or --overwrite"
+            )
         if not 0 <= trial.trial < len(seeds) or trial.seed != seeds[trial.trial]:
             expected = seeds[trial.trial] if 0 <= trial.trial < len(seeds) else "none"
             raise TrialLogError(
@@ -503,13 +518,14 @@ def _init(
     camera: str,
     threads: int,
     extra_cameras: tuple[str, ...] = (),
+    ensemble_decay: float = DECAY,
 ) -> None:
     import torch
 
     from automa_robot.tasks import TaskEnv
 
     torch.set_num_threads(threads)
-    _worker["policy"] = Policy.load(checkpoint)
+    _worker["policy"] = Policy.load(checkpoint, ensemble_decay)
     _worker["policy_id"] = policy_id(checkpoint)
     _worker["warm"] = False
     _worker["env"] = TaskEnv(task, robot, image, camera, extra_cameras=extra_cameras)
@@ -579,6 +595,7 @@ def run_trial(
         round(tracker.highest_lift_m * 100.0, 2),
         round(tracker.nearest_goal_m * 100.0, 2) if math.isfinite(tracker.nearest_goal_m) else None,
         round(tracker.nearest_gap_m * 100.0, 2),
+        policy.ensemble.decay,
     )
     return trial, frames
 
@@ -606,6 +623,7 @@ def evaluate_policy(
     keep_frames: bool = False,
     resume: bool = False,
     overwrite: bool = False,
+    ensemble_decay: float = DECAY,
 ) -> tuple[EvalReport, list[Trial], list[np.ndarray]]:
     """Run `trials` episodes of `task` with the policy in `checkpoint`.
 
@@ -630,7 +648,7 @@ def evaluate_policy(
     )
     earlier: list[Trial] = []
     if resume and trial_log:
-        earlier = resume_trials(trial_log, seeds, policy_id(checkpoint))
+        earlier = resume_trials(trial_log, seeds, policy_id(checkpoint), ensemble_decay)
     elif trial_log and not overwrite:
         refuse_overwrite(trial_log)
     done = {trial.trial for trial in earlier}
@@ -666,7 +684,7 @@ def evaluate_policy(
 
     try:
         if workers <= 1:
-            _init(checkpoint, task, robot, image, camera, threads, extra_cameras)
+            _init(checkpoint, task, robot, image, camera, threads, extra_cameras, ensemble_decay)
             try:
                 for job in jobs:
                     trial, frames = run_trial(*job)
@@ -694,7 +712,16 @@ def evaluate_policy(
                     workers,
                     mp_context=context,
                     initializer=_init,
-                    initargs=(checkpoint, task, robot, image, camera, per, extra_cameras),
+                    initargs=(
+                        checkpoint,
+                        task,
+                        robot,
+                        image,
+                        camera,
+                        per,
+                        extra_cameras,
+                        ensemble_decay,
+                    ),
                 )
                 try:
                     for trial, _ in pool.map(_pool_trial, jobs):
@@ -735,6 +762,7 @@ def evaluate_policy(
         trial_log=trial_log,
         videos=[t.video for t in results if t.video],
         action_horizon=policy.horizon,
+        ensemble_decay=ensemble_decay,
         resumed=len(earlier),
         stages=stage_counts([t.stage for t in results], bool(task_spec(task).goal)),
     )

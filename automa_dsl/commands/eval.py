@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -32,6 +33,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch threads in all (1)")
     parser.add_argument("--max-steps", type=int, help="step limit (default: the task's)")
     parser.add_argument(
+        "--ensemble-decay",
+        type=float,
+        metavar="M",
+        help="for a chunked policy, weight the chunks covering a step by exp(-M * i), i = 0 "
+        "for the oldest: positive trusts the oldest most, negative the newest, 0 all alike "
+        "(default: ACT's 0.01)",
+    )
+    parser.add_argument(
         "--log",
         metavar="FILE",
         help="per-trial JSON lines (default: beside CKPT, eval_<task>.jsonl)",
@@ -56,6 +65,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate and report."""
+    from automa_robot.chunks import DECAY
     from automa_robot.pools import WorkerCrashError
     from automa_robot.rollout import Policy, PolicyError, TrialLogError, evaluate_policy
     from automa_robot.stages import STAGES
@@ -68,6 +78,9 @@ def run(args: argparse.Namespace) -> int:
     ):
         if value < 1:
             raise CommandError(f"{flag} must be at least 1, got {value}")
+    decay = DECAY if args.ensemble_decay is None else args.ensemble_decay
+    if not math.isfinite(decay):
+        raise CommandError(f"--ensemble-decay must be a finite number, got {args.ensemble_decay}")
     try:
         policy = Policy.load(args.checkpoint)
     except PolicyError as error:
@@ -117,6 +130,7 @@ def run(args: argparse.Namespace) -> int:
             on_trial=progress,
             resume=args.resume,
             overwrite=args.overwrite,
+            ensemble_decay=decay,
         )
     except (PolicyError, TrialLogError, WorkerCrashError) as error:
         raise CommandError(str(error)) from None

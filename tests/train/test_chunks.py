@@ -48,6 +48,14 @@ def test_ensemble_weights_the_oldest_chunk_most() -> None:
         ensemble.step(np.zeros((3, 1)))
 
 
+def test_a_steep_decay_acts_on_one_chunk_without_overflow() -> None:
+    oldest, newest = ChunkEnsemble(3, decay=1000.0), ChunkEnsemble(3, decay=-1000.0)
+    for value in (1.0, 2.0, 3.0):
+        chunk = np.full((3, 1), value)
+        first, last = oldest.step(chunk)[0], newest.step(chunk)[0]
+    assert first == 1.0 and last == 3.0
+
+
 def test_training_targets_are_normalised_chunks(lift_data: Path) -> None:
     hierarchy = load(CHUNKED)
     plan = lower(hierarchy)
@@ -83,4 +91,14 @@ def test_a_chunked_policy_trains_and_acts(
     assert status == 0, captured.err
     report = json.loads(captured.out)
     assert report["trials"] == 1 and report["policy_ms_per_step"] > 0
-    assert report["action_horizon"] == 3
+    assert report["action_horizon"] == 3 and report["ensemble_decay"] == 0.01
+    log = run / "eval_lift.jsonl"
+    status = automa(
+        "eval", str(run / "latest.ckpt"), "--trials", "1", "--max-steps", "4", "--quiet",
+        "--json", "--ensemble-decay", "-2.5", "--log", str(run / "newest.jsonl"),
+    )  # fmt: skip
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
+    assert json.loads(captured.out)["ensemble_decay"] == -2.5
+    assert json.loads((run / "newest.jsonl").read_text())["ensemble_decay"] == -2.5
+    assert json.loads(log.read_text())["ensemble_decay"] == 0.01

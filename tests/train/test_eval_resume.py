@@ -158,6 +158,10 @@ def test_a_log_of_another_evaluation_is_refused_and_kept(
     log.write_text("".join(json.dumps(record) + "\n" for record in other))
     assert _eval(checkpoint, log, 2, "--resume") == 2
     assert "another checkpoint" in _one_line_error(capsys)
+    # Another chunk ensemble: the same weights would act differently.
+    log.write_text(before)
+    assert _eval(checkpoint, log, 2, "--resume", "--ensemble-decay", "-1") == 2
+    assert "ran with --ensemble-decay 0.01, this evaluation's is -1" in _one_line_error(capsys)
     # Not a trial log at all (a bad line before the last).
     log.write_text("not json\n" + before)
     assert _eval(checkpoint, log, 2, "--resume") == 2
