@@ -149,7 +149,19 @@ VARIANTS = {
         "6,000 steps, action chunks of 10, + Held and EndLoc, the cereal box's end "
         "(*_chunk10_held_end.hier)"
     ),
+    "-6k-chunk10-retrained": (
+        "6,000 steps, action chunks of 10, trained again with the same seeds on the same "
+        "episode seeds collected again"
+    ),
 }
+RETRAINED = "-6k-chunk10-retrained"
+# Evaluations of a trained run with another `eval --ensemble-decay`: the run they evaluate.
+SAME_TRAINING = {
+    f"{RETRAINED}-decay{decay}": RETRAINED for decay in ("-100", "-0.1", "0.1", "0.5")
+}
+for _variant, _trained in SAME_TRAINING.items():
+    _decay = _variant.removeprefix(f"{_trained}-decay")
+    VARIANTS[_variant] = f"{VARIANTS[_trained]}, eval --ensemble-decay {_decay}"
 
 
 def _read(path: Path) -> dict | None:
@@ -170,6 +182,15 @@ def _split(run: str) -> tuple[str, str, str] | None:
     return (method, variant, data) if variant in VARIANTS else None
 
 
+def _trained_as(run: str) -> str:
+    """The run whose training an evaluation used: itself, or the one SAME_TRAINING names."""
+    parts = _split(run)
+    if parts is None or parts[1] not in SAME_TRAINING:
+        return run
+    method, variant, data = parts
+    return f"{method}{SAME_TRAINING[variant]}{data}"
+
+
 def _demos(task: str, data: str) -> int | None:
     collect = _read(LOGS / f"collect_{task}{RELABELLED.get(data, data)}.json")
     return collect["demos"] if collect else None
@@ -177,7 +198,7 @@ def _demos(task: str, data: str) -> int | None:
 
 def _row(task: str, run: str, label: str, paper: int, demos: int | None) -> str | None:
     evaluation = _read(LOGS / f"eval_{task}_{run}.json")
-    train = _read(LOGS / f"train_{task}_{run}.json")
+    train = _read(LOGS / f"train_{task}_{_trained_as(run)}.json")
     if evaluation is None or train is None:
         return None
     low, high = evaluation["wilson_95"]
