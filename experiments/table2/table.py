@@ -156,9 +156,7 @@ VARIANTS = {
 }
 RETRAINED = "-6k-chunk10-retrained"
 # Evaluations of a trained run with another `eval --ensemble-decay`: the run they evaluate.
-SAME_TRAINING = {
-    f"{RETRAINED}-decay{decay}": RETRAINED for decay in ("-100", "-0.1", "0.1", "0.5")
-}
+SAME_TRAINING = {f"{RETRAINED}-decay{decay}": RETRAINED for decay in ("-100", "-0.1", "0.1", "0.5")}
 for _variant, _trained in SAME_TRAINING.items():
     _decay = _variant.removeprefix(f"{_trained}-decay")
     VARIANTS[_variant] = f"{VARIANTS[_trained]}, eval --ensemble-decay {_decay}"
