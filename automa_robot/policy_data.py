@@ -35,6 +35,7 @@ import numpy as np
 
 from automa_dsl.model import DetectLabel, FieldLabel, Hierarchy, SlotLabel
 from automa_robot.chunks import action_chunks
+from automa_robot.image_store import IN_MEMORY, ImageStore, ImageStoreError
 from automa_robot.memory import returning_freed_memory
 from compiler.batch import Demos
 from compiler.checkpoint import DatasetInfo, Stats
@@ -81,6 +82,8 @@ class DemoRecord:
     imitate: np.ndarray | None = None
     # As `objects`, in the pixels of each image input that reads an added camera.
     objects_by_image: dict[str, list[dict[str, tuple[float, float]]]] = field(default_factory=dict)
+    # Where its images are held; the samples built from it hold theirs the same way.
+    store: ImageStore = IN_MEMORY
 
     def kept_rows(self, horizon: int) -> np.ndarray:
         """The steps to train on: those whose action chunk lies wholly outside a deliberate miss."""
@@ -230,11 +233,13 @@ def read_demos(
     max_demos: int | None = None,
     occluded_points: bool = False,
     names: Collection[str] | None = None,
+    images: str = "auto",
 ) -> tuple[list[DemoRecord], Bindings, dict[str, Any]]:
     """Every demo of the dataset (or those of `names`) as arrays for `plan`, with its settings.
 
     With `occluded_points`, a simulator detect label also counts where its object is in frame
-    but hidden (by default only where it is seen).
+    but hidden (by default only where it is seen). `images` says where the images are held
+    (`automa_robot.image_store`: auto, memory or disk).
     """
     from automa_robot.dataset import demo_names, read_meta
     from automa_robot.labels import LabelError, module_targets
@@ -253,6 +258,7 @@ def read_demos(
         first = handle["data"][names[0]]
         obs_keys = {k: tuple(first["obs"][k].shape[1:]) for k in first["obs"]}
         bindings = bind_inputs(plan, obs_keys, meta.camera, meta.image_size)
+        store = ImageStore.choose(images, _image_bytes(handle, names, plan, bindings, obs_keys))
         if labels is not None:
             label_handle = _open_labels(Path(labels), hierarchy)
         detect_modules = {m.name: m for m in hierarchy.modules if isinstance(m.label, DetectLabel)}
@@ -277,7 +283,17 @@ def read_demos(
             if label_handle is not None:
                 targets.update(_stored_targets(label_handle, name, path))
             records.append(
-                _record(group, name, hierarchy, plan, bindings, targets, detect_modules, field_keys)
+                _record(
+                    group,
+                    name,
+                    hierarchy,
+                    plan,
+                    bindings,
+                    targets,
+                    detect_modules,
+                    field_keys,
+                    store,
+                )
             )
         settings = {
             "task": meta.task,
@@ -287,12 +303,30 @@ def read_demos(
             "env_name": meta.env_args.get("env_name"),
         }
         return records, bindings, settings
+    except ImageStoreError as error:
+        raise PolicyDataError(f"{path}: {error}") from None
     except (KeyError, OSError) as error:
         raise _damaged(path, error) from None
     finally:
         handle.close()
         if label_handle is not None:
             label_handle.close()
+
+
+def _image_bytes(
+    handle: Any, names: list[str], plan: Plan, bindings: Bindings, obs_keys: dict[str, tuple]
+) -> int:
+    """The bytes the demos' images will take once read for `plan` (resized where bound so)."""
+    steps = sum(int(handle["data"][name].attrs["num_samples"]) for name in names)
+    per_step = 0
+    for item in plan.inputs:
+        if item.type.kind != "image":
+            continue
+        if item.name in bindings.resize:
+            per_step += 3 * int(np.prod(bindings.resize[item.name]))
+        else:
+            per_step += int(np.prod(obs_keys[bindings.inputs[item.name]]))
+    return steps * per_step
 
 
 def demo_seeds(path: Path) -> dict[str, int]:
@@ -354,6 +388,7 @@ def _record(
     targets: dict[str, Any],
     detect_modules: dict[str, Any],
     field_keys: list[str],
+    store: ImageStore = IN_MEMORY,
 ) -> DemoRecord:
     from automa_robot.labels import _field, label_camera
 
@@ -372,7 +407,7 @@ def _record(
                 height, width = bindings.resize[item.name]
                 scales[item.name] = (width / array.shape[3], height / array.shape[2])
                 array = _resize_images(array, (height, width))
-            observations[item.name] = array
+            observations[item.name] = store.hold(array)
         else:
             array = array.astype(np.float32)
             observations[item.name] = canonical_pose(array) if key == EEF_POSE_KEY else array
@@ -414,6 +449,7 @@ def _record(
         fields=fields,
         imitate=np.asarray(group[IMITATE_KEY][:], dtype=bool) if IMITATE_KEY in group else None,
         objects_by_image=objects_by_image,
+        store=store,
     )
 
 
@@ -448,14 +484,20 @@ def _take(values: np.ndarray, rows: np.ndarray) -> np.ndarray:
     return values if len(rows) == len(values) else values[rows]
 
 
-def _move_rows(kept: list[tuple[DemoRecord, np.ndarray]], name: str) -> np.ndarray:
-    """Every record's kept rows of observation `name` in one array, emptying the records.
+def _move_rows(
+    kept: list[tuple[DemoRecord, np.ndarray]], name: str, store: ImageStore = IN_MEMORY
+) -> np.ndarray:
+    """Every record's kept rows of observation `name` in one array of `store`, emptying the records.
 
     Each record's array is let go as soon as it is copied, so a dataset's images are held
     once (plus one demo), not twice, while the training set is built.
     """
     first = kept[0][0].observations[name]
-    out = np.empty((sum(len(rows) for _, rows in kept), *first.shape[1:]), dtype=first.dtype)
+    shape = (sum(len(rows) for _, rows in kept), *first.shape[1:])
+    try:
+        out = store.empty(shape, first.dtype)
+    except ImageStoreError as error:
+        raise PolicyDataError(str(error)) from None
     at = 0
     for record, rows in kept:
         part = _take(record.observations.pop(name), rows)
@@ -475,7 +517,8 @@ def records_to_samples(records: list[DemoRecord], plan: Plan, stats: dict[str, S
     for item in plan.inputs:
         if item.type.kind == "text":
             continue
-        value = _move_rows(kept, item.name)
+        store = records[0].store if item.type.kind == "image" else IN_MEMORY
+        value = _move_rows(kept, item.name, store)
         if item.type.kind == "vector":
             mean, std = z_parameters(stats[f"obs/{item.name}"])
             value = ((value - mean) / std).astype(np.float32)
@@ -533,12 +576,13 @@ class RobotSource:
         split_seed: int = 0,
         max_demos: int | None = None,
         occluded_points: bool = False,
+        images: str = "auto",
     ) -> None:
         self.path = Path(path)
         self.plan = plan
         self.labels = Path(labels) if labels is not None else None
         records, self.bindings, self.settings = read_demos(
-            self.path, hierarchy, plan, self.labels, max_demos, occluded_points
+            self.path, hierarchy, plan, self.labels, max_demos, occluded_points, images=images
         )
         train_rows, val_rows = split_demos(len(records), val_fraction, split_seed)
         self.train_records = [records[i] for i in train_rows]

@@ -35,6 +35,7 @@ import torch
 
 from automa_dsl.files import atomic_write_text
 from automa_dsl.model import Hierarchy
+from automa_robot.image_store import IMAGE_STORES
 from compiler.baselines import ImageBCConfig
 from compiler.batch import Batch, Demos, make_batch
 from compiler.config import ConfigError, CurriculumStage, LossConfig, ModelConfig, TrainConfig
@@ -66,6 +67,10 @@ class DataConfig:
     # dimension's spread in the data: {EE = [0, 0, 0, 0, 0, 0, 0.5]} blurs the finger opening
     # alone, so a controller cannot key on the exact width of the expert's grasp.
     input_noise: dict[str, tuple[float, ...]] = field(default_factory=dict)
+    # Where the images are held while training: "memory", "disk" (temporary files the OS
+    # pages in, for datasets larger than memory) or "auto" (disk when the images would take
+    # more than half the memory available). Either way the run trains to the same weights.
+    images: str = "auto"
 
     def __post_init__(self) -> None:
         if not isinstance(self.input_noise, dict):
@@ -96,6 +101,10 @@ class DataConfig:
             )
         if self.shift is not None and self.shift < 0:
             raise ConfigError(f"data.shift must be >= 0 pixels, got {self.shift}")
+        if self.images not in IMAGE_STORES:
+            raise ConfigError(
+                f"data.images must be one of {', '.join(IMAGE_STORES)}, got {self.images!r}"
+            )
 
 
 def _robot_train_defaults() -> TrainConfig:
@@ -154,6 +163,8 @@ class RunConfig:
         # Left out when unused, so the configs (and digests) of earlier runs stay as they were.
         if not data["data"]["input_noise"]:
             del data["data"]["input_noise"]
+        if data["data"]["images"] == "auto":
+            del data["data"]["images"]
         return data
 
 
@@ -585,6 +596,7 @@ def train_policy(
         split_seed=run_config.data.split_seed,
         max_demos=run_config.data.max_demos,
         occluded_points=run_config.data.occluded_points,
+        images=run_config.data.images,
     )
     info = source.info()
     train_demos, val_demos = source.training(), source.held_out()
