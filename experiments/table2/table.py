@@ -49,6 +49,8 @@ DEMO_SUFFIXES = (
     "-300demos-mistakes50-stopclose-needed-dagger1",
     "-600demos-mistakes50-stopclose-needed",
     "-900demos-mistakes50-stopclose-needed",
+    "-600demos-mistakes50",
+    "-900demos-mistakes50",
 )
 # Collections relabelled afterwards (dagger_relabel.py): their demo counts are their source's.
 RELABELLED = {
@@ -67,6 +69,8 @@ EXPERTS = {
     "-300demos-homeyaw": "expert turns only to a narrow side (94a7d29)",
     "-300demos-noise10": "collected with --action-noise 0.1",
     "-300demos-mistakes50": "collected with --mistakes 0.5",
+    "-600demos-mistakes50": "collected with --mistakes 0.5",
+    "-900demos-mistakes50": "collected with --mistakes 0.5, the 600-demo set's scenes and 300 more",
     "-300demos-mistakes50-stopclose": STOP_CLOSE,
     "-300demos-mistakes50-stopclose-224px": f"{STOP_CLOSE}, 224-px images",
     "-300demos-mistakes50-stopclose-dagger1": (
