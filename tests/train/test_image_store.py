@@ -99,9 +99,14 @@ def test_training_from_disk_matches_memory(lift_data: Path, tmp_path: Path) -> N
         assert torch.equal(tensor, runs["disk"][name]), name
 
 
-def test_an_unknown_image_store_is_a_config_error(tmp_path: Path) -> None:
-    from automa_robot.policy_train import load_config
+def test_the_image_store_setting_is_checked_and_saved(tmp_path: Path) -> None:
+    from automa_robot.policy_train import config_from_dict, load_config
     from compiler.config import ConfigError
+
+    # Left out of the saved config when `auto`, so earlier runs' digests (and --resume) hold.
+    assert "images" not in config_from_dict({}).to_dict()["data"]
+    on_disk = config_from_dict({"data": {"images": "disk"}})
+    assert config_from_dict(on_disk.to_dict()) == on_disk
 
     config = tmp_path / "bad.toml"
     config.write_text('[data]\nimages = "ram"\n', encoding="utf-8")
