@@ -7,7 +7,12 @@ comes from its heap, and a heap whose freed blocks lie between live ones is not 
 back to the system: loading 600 Sort demos (6.6 GB of images) peaked at 14 GB. While
 `returning_freed_memory` is active, blocks of 1 MiB and more are mapped on their own and
 returned when freed; on leaving, the threshold is set to glibc's own upper bound for it
-(what it grows to by itself) and the heap is trimmed. Elsewhere than glibc it does nothing.
+(what it grows to by itself) and the heap is trimmed. Setting the threshold by hand also
+stops glibc from raising its trim threshold with it, which stays at 128 KiB: every large
+block freed at the top of the heap would then go back to the system and fault in again on
+the next allocation (a batch of 64 images took ten times as long to gather,
+`bench/bench_loading.py`), so on leaving the trim threshold is set to twice the mmap
+threshold, as glibc's own adjustment keeps it. Elsewhere than glibc it does nothing.
 `automa_robot.policy_data` reads demos and builds samples under it (as a decorator), so every
 caller of those gets it; the two do not nest.
 """
@@ -20,7 +25,8 @@ import functools
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-M_MMAP_THRESHOLD = -3  # mallopt's parameter number, from glibc's malloc.h
+M_TRIM_THRESHOLD = -1  # mallopt's parameter numbers, from glibc's malloc.h
+M_MMAP_THRESHOLD = -3
 WHILE_LOADING = 1 << 20
 AFTERWARDS = 32 << 20  # DEFAULT_MMAP_THRESHOLD_MAX on 64-bit glibc
 
@@ -49,4 +55,5 @@ def returning_freed_memory() -> Iterator[None]:
         yield
     finally:
         libc.mallopt(M_MMAP_THRESHOLD, AFTERWARDS)
+        libc.mallopt(M_TRIM_THRESHOLD, 2 * AFTERWARDS)
         libc.malloc_trim(0)
