@@ -23,12 +23,12 @@ import os
 import platform
 import resource
 import statistics
-import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+from child import run_child  # noqa: E402
 
 from automa_dsl.files import atomic_write_text  # noqa: E402
 
@@ -64,14 +64,7 @@ def train_once(arm: str, data: str, hierarchy: str, demos: int, steps: int) -> d
 def measure(arm: str, data: str, hierarchy: str, demos: int, steps: int) -> dict[str, float]:
     """`train_once` in a fresh process, so that neither arm inherits the other's heap."""
     child = ["--child", arm, "--data", data, "--hierarchy", hierarchy]
-    done = subprocess.run(
-        [sys.executable, __file__, *child, "--demos", str(demos), "--steps", str(steps)],
-        capture_output=True,
-        text=True,
-        check=True,
-        cwd=ROOT,
-    )
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    return run_child(__file__, [*child, "--demos", str(demos), "--steps", str(steps)])
 
 
 def main() -> None:

@@ -21,14 +21,14 @@ import json
 import os
 import platform
 import resource
-import subprocess
-import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+from child import run_child  # noqa: E402
 
 from automa_dsl.files import atomic_write_text  # noqa: E402
 
@@ -124,15 +124,7 @@ def load_once(data: str, hierarchy_path: str, arm: str, max_demos: int | None) -
 def measure(data: str, hierarchy: str, arm: str, max_demos: int | None) -> dict[str, float]:
     """`load_once` in a fresh process, so that neither arm inherits the other's heap."""
     limit = [] if max_demos is None else ["--max-demos", str(max_demos)]
-    done = subprocess.run(
-        [sys.executable, __file__, "--child", arm, "--data", data, "--hierarchy", hierarchy]
-        + limit,
-        capture_output=True,
-        text=True,
-        check=True,
-        cwd=ROOT,
-    )
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    return run_child(__file__, ["--child", arm, "--data", data, "--hierarchy", hierarchy, *limit])
 
 
 def main() -> None:
