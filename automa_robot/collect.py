@@ -65,6 +65,7 @@ class CollectConfig:
     action_noise: float = 0.0  # sd of the drift added to executed actions (DART); 0 is exact
     mistakes: float = 0.0  # share of episodes whose first placement or grasp misses on purpose
     grasp_turn: str = "mesh"  # Sort's expert's rule for the yaw it grasps at (GRASP_TURNS)
+    turn_mistakes: float = 0.0  # share of Sort episodes whose first approach turns short
     # A checkpoint that drives every episode while the state-reactive expert labels it
     # (DAgger); every episode is kept, failed ones most of all.
     dagger: Path | None = None
@@ -100,6 +101,20 @@ class CollectConfig:
             raise DatasetError(
                 f"--grasp-turn applies to the sort tasks, whose objects differ in symmetry; "
                 f"{self.task!r} grasps cubes; leave it out"
+            )
+        if not 0.0 <= self.turn_mistakes <= 1.0:
+            raise DatasetError(
+                f"turn mistakes is a share of episodes in [0, 1], got {self.turn_mistakes}"
+            )
+        if self.turn_mistakes and not self.task.startswith("sort"):
+            raise DatasetError(
+                f"--turn-mistakes applies to the sort tasks, whose grasps turn the hand; "
+                f"{self.task!r} grasps cubes; leave it out"
+            )
+        if self.turn_mistakes and self.dagger is not None:
+            raise DatasetError(
+                "--turn-mistakes sets the scripted expert's first approach; with --dagger the "
+                "policy drives; leave it out"
             )
         if self.grasp_turn != "mesh" and self.dagger is not None:
             raise DatasetError(
@@ -176,6 +191,7 @@ def dataset_meta(config: CollectConfig) -> DatasetMeta:
         config.action_noise,
         config.mistakes,
         config.grasp_turn,
+        config.turn_mistakes,
     )
 
 
@@ -220,7 +236,12 @@ def _run_attempt(episode: int) -> Attempt:
         demo = run_dagger_episode(_worker["env"], _worker["policy"], seed, config.expert_share)
     else:
         demo = run_episode(
-            _worker["env"], seed, config.action_noise, config.mistakes, config.grasp_turn
+            _worker["env"],
+            seed,
+            config.action_noise,
+            config.mistakes,
+            config.grasp_turn,
+            config.turn_mistakes,
         )
     demo.episode.extra["episode"] = episode
     kept = demo.success or config.dagger is not None
@@ -257,7 +278,7 @@ def _check_compatible(out: Path, meta: DatasetMeta, dagger: bool = False) -> Dat
     if not dagger:
         # DAgger episodes are added to the demos the policy learnt from, however those
         # were collected; the file's settings keep describing its expert demos.
-        names += ["action_noise", "mistakes", "grasp_turn"]
+        names += ["action_noise", "mistakes", "grasp_turn", "turn_mistakes"]
     for name in names:
         if getattr(have, name) != getattr(meta, name):
             raise DatasetError(

@@ -53,6 +53,7 @@ class DatasetMeta:
     action_noise: float = 0.0  # the drift executed actions carried; ``actions`` are the expert's
     mistakes: float = 0.0  # share of episodes with a deliberate miss (``labels/imitate``)
     grasp_turn: str = "mesh"  # Sort's expert's rule for the yaw it grasps at
+    turn_mistakes: float = 0.0  # share of Sort episodes whose first approach turns short
 
     def as_attrs(self) -> dict[str, Any]:
         """The ``data`` group's attributes for this meta."""
@@ -67,6 +68,7 @@ class DatasetMeta:
             "action_noise": self.action_noise,
             "mistakes": self.mistakes,
             "grasp_turn": self.grasp_turn,
+            "turn_mistakes": self.turn_mistakes,
         }
 
 
@@ -161,6 +163,7 @@ def read_meta(handle: Any) -> DatasetMeta:
         action_noise=float(attrs.get("action_noise", 0.0)),
         mistakes=float(attrs.get("mistakes", 0.0)),
         grasp_turn=str(attrs.get("grasp_turn", "mesh")),
+        turn_mistakes=float(attrs.get("turn_mistakes", 0.0)),
     )
 
 
@@ -274,6 +277,7 @@ def _summarise(path: Path) -> dict[str, Any]:
             "action_noise": meta.action_noise,
             "mistakes": meta.mistakes,
             "grasp_turn": meta.grasp_turn,
+            "turn_mistakes": meta.turn_mistakes,
             "env_name": meta.env_args.get("env_name"),
             "demos": len(names),
             "total_steps": int(data.attrs.get("total", sum(lengths))),

@@ -121,9 +121,13 @@ class EpisodeRecorder:
 NOISE_CORRELATION = 0.9
 NOISE_STREAM = 0x6E6F  # keeps the noise independent of the scene the episode seed draws
 MISTAKE_STREAM = 0x6D69  # and the mistakes independent of both
+TURN_MISTAKE_STREAM = 0x7475  # and the short turns independent of all three
 # How far beside its target (the bottom cube, or the object to grasp) a deliberate miss
 # goes: the misses trained policies make.
 MISS_RANGE_M = (0.03, 0.07)
+# The share of its turn a deliberately short first approach makes: the policies that fail
+# Sort's cereal box turn too little, some hardly at all.
+SHORT_TURN_RANGE = (0.0, 0.6)
 
 
 class ActionNoise:
@@ -158,12 +162,22 @@ def draw_miss(seed: int, mistakes: float) -> np.ndarray | None:
     return radius * np.array([np.cos(angle), np.sin(angle)])
 
 
+def draw_short_turn(seed: int, turn_mistakes: float) -> float | None:
+    """With probability ``turn_mistakes``, the share of its turn an episode's first approach
+    makes on purpose."""
+    rng = np.random.default_rng([seed, TURN_MISTAKE_STREAM])
+    if turn_mistakes <= 0 or rng.random() >= turn_mistakes:
+        return None
+    return float(rng.uniform(*SHORT_TURN_RANGE))
+
+
 def run_episode(
     task_env: TaskEnv,
     seed: int,
     action_noise: float = 0.0,
     mistakes: float = 0.0,
     grasp_turn: str = "mesh",
+    turn_mistakes: float = 0.0,
 ) -> Demo:
     """Reset to ``seed``, run the expert to its end or the step limit, and record everything.
 
@@ -172,11 +186,14 @@ def run_episode(
     holds what was stepped. With ``mistakes`` (a probability) the expert first lets go
     beside the bottom cube (Stack) or closes on nothing beside the object (Lift, Sort), and
     then recovers; ``labels/imitate`` is 0 on the steps of the miss, which training leaves
-    out. ``grasp_turn`` is Sort's rule for the yaw it grasps at (experts.GRASP_TURNS).
+    out. ``grasp_turn`` is Sort's rule for the yaw it grasps at (experts.GRASP_TURNS). With
+    ``turn_mistakes`` (a probability) Sort's first approach turns the hand short and turns the
+    rest above the object; the short approach is left out as a miss is.
     """
     episode = task_env.reset(seed)
     recorder = EpisodeRecorder(task_env)
-    expert = make_expert(task_env, draw_miss(seed, mistakes), grasp_turn)
+    short_turn = draw_short_turn(seed, turn_mistakes)
+    expert = make_expert(task_env, draw_miss(seed, mistakes), grasp_turn, short_turn)
     noise = ActionNoise(action_noise, seed) if action_noise > 0 else None
     obs = task_env.last_obs
     for step, action in enumerate(expert.actions()):
@@ -188,6 +205,6 @@ def run_episode(
         recorder.act(action, reward)
         if noise is not None:
             recorder.executed(executed)
-        if mistakes > 0:
+        if mistakes > 0 or turn_mistakes > 0:
             recorder.imitate(expert.imitate)
     return Demo(episode=episode, success=task_env.success(), arrays=recorder.arrays())

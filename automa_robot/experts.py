@@ -45,6 +45,7 @@ def wrap_period(angle: float, period: float) -> float:
 # A move with a stall check ends when the hand has come less than its ``stall_m`` nearer the
 # target over this many steps.
 STALL_STEPS = 3
+TURN_TOL = np.radians(2.0)  # a turn in place ends this near its yaw
 
 
 class WaypointExpert:
@@ -123,6 +124,15 @@ class WaypointExpert:
         self.grip = grip
         for _ in range(steps):
             yield self.action_towards(target, yaw)
+
+    def turn(
+        self, at: np.ndarray, yaw: float, tol: float = TURN_TOL, max_steps: int = 40
+    ) -> Iterator[Action]:
+        """Turn the hand in place at ``at`` until within ``tol`` radians of ``yaw``."""
+        for _ in range(max_steps):
+            if abs(wrap_period(yaw - self._current_yaw(), 2 * np.pi)) < tol:
+                return
+            yield self.action_towards(at, yaw)
 
     def miss_grasp(
         self, beside: np.ndarray, low_z: float, high_z: float, yaw: float, close_steps: int
@@ -237,6 +247,9 @@ GRASP_TURNS = ("mesh", "needed")
 # and the bread's two sides (4.0 and 4.8 cm) both fit the open hand; only the cereal box
 # (3 by 10 cm) must be taken across its narrow side.
 GRASP_SYMMETRY = {"can": 0.0, "milk": np.pi / 2, "bread": np.pi / 2, "cereal": np.pi}
+# A turn smaller than this is left whole by a deliberately short turn: too little to show a
+# way back from.
+MIN_SHORT_TURN = np.radians(20.0)
 
 
 class SortExpert(WaypointExpert):
@@ -245,15 +258,23 @@ class SortExpert(WaypointExpert):
     attempts = 3
 
     def __init__(
-        self, task_env: TaskEnv, misgrasp: np.ndarray | None = None, grasp_turn: str = "mesh"
+        self,
+        task_env: TaskEnv,
+        misgrasp: np.ndarray | None = None,
+        grasp_turn: str = "mesh",
+        short_turn: float | None = None,
     ) -> None:
         super().__init__(task_env)
         if grasp_turn not in GRASP_TURNS:
             choices = ", ".join(GRASP_TURNS)
             raise ValueError(f"grasp turn must be one of {choices}, got {grasp_turn!r}")
+        if short_turn is not None and not 0.0 <= short_turn < 1.0:
+            raise ValueError(f"a short turn is a share of the turn in [0, 1), got {short_turn}")
         # The (x, y) offset in metres beside the object of a deliberately missed first grasp.
         self.misgrasp = misgrasp
         self.grasp_turn = grasp_turn
+        # The share of its turn the hand makes on a deliberately short first approach.
+        self.short_turn = short_turn
         self.target = self.env.target_index
         self.name = SORT_OBJECTS[self.target]
         self.obj = self.env.objects[self.target]
@@ -277,6 +298,15 @@ class SortExpert(WaypointExpert):
         yaw = np.arctan2(narrow_axis[1], narrow_axis[0])
         return reference + wrap_period(yaw - reference, period)
 
+    def short_yaw(self) -> float | None:
+        """The yaw of a deliberately short first turn, or None when there is none to make."""
+        if self.short_turn is None:
+            return None
+        turn = self.grasp_yaw() - self.home_yaw
+        if abs(turn) < MIN_SHORT_TURN:
+            return None
+        return self.home_yaw + self.short_turn * turn
+
     def grip_height(self, pos: np.ndarray) -> float:
         """Where the hand closes on the object standing at ``pos``: tall ones below their top,
         so they do not pivot out of the fingers."""
@@ -296,14 +326,27 @@ class SortExpert(WaypointExpert):
         pulled[:2] = self.base[:2] + offset * REACH / distance
         return pulled
 
-    def pick(self) -> Iterator[Action]:
-        """Grasp the object and raise it to the travel height, retrying a miss."""
+    def pick(self, short_yaw: float | None = None) -> Iterator[Action]:
+        """Grasp the object and raise it to the travel height, retrying a miss.
+
+        With ``short_yaw`` the first approach comes above the object turned only that far,
+        as a cloned policy that turned too little does, and there turns the rest. Only the
+        turn in place is learnt: the approach shows a turn left short, the way back from
+        which is what a policy needs and the expert's own approaches never show.
+        """
         for _ in range(self.attempts):
             pos = self.env.object_pos(self.target)
             yaw = self.grasp_yaw()
             grip_z = self.grip_height(pos)
             self.grip = OPEN
-            yield from self.move(np.array([pos[0], pos[1], SAFE_Z]), yaw, tol=0.015)
+            above = np.array([pos[0], pos[1], SAFE_Z])
+            if short_yaw is not None:
+                self.imitate = False
+                yield from self.move(above, short_yaw, tol=0.015)
+                self.imitate = True
+                yield from self.turn(self.eef_pos(), yaw)
+                short_yaw = None
+            yield from self.move(above, yaw, tol=0.015)
             # The hand comes to rest on a tall object's top (the milk carton's, the cereal
             # box's) short of grip_z. Closing as it stops, not when the move times out some
             # 40 still steps later, leaves a policy a close it can see the cue for.
@@ -319,13 +362,15 @@ class SortExpert(WaypointExpert):
             yield from self.hold(self.eef_pos(), yaw, OPEN, 8)
 
     def plan(self) -> Iterator[Action]:
+        short_yaw = self.short_yaw()
         if self.misgrasp is not None:
             pos = self.env.object_pos(self.target)
             top = pos[2] + self.extents[2]
-            yield from self.miss_grasp(
-                pos[:2] + self.misgrasp, top + 0.02, SAFE_Z, self.grasp_yaw(), 12
-            )
-        yield from self.pick()
+            miss_yaw = self.grasp_yaw() if short_yaw is None else short_yaw
+            yield from self.miss_grasp(pos[:2] + self.misgrasp, top + 0.02, SAFE_Z, miss_yaw, 12)
+            # The approach after the miss turns the rest on its way, and that is learnt.
+            short_yaw = None
+        yield from self.pick(short_yaw)
         yaw = self._current_yaw()
         goal = self.within_reach(self.env.target_bin_pos())
         hanging = self.eef_pos()[2] - self.env.object_pos(self.target)[2]
@@ -338,14 +383,20 @@ class SortExpert(WaypointExpert):
 
 
 def make_expert(
-    task_env: TaskEnv, miss: np.ndarray | None = None, grasp_turn: str = "mesh"
+    task_env: TaskEnv,
+    miss: np.ndarray | None = None,
+    grasp_turn: str = "mesh",
+    short_turn: float | None = None,
 ) -> WaypointExpert:
     """The scripted expert for ``task_env``'s task, set up for its current episode.
 
     ``miss`` is the (x, y) offset of a deliberate first miss: Stack's expert lets the cube go
     that far beside the bottom one, and Lift's and Sort's go down that far beside the object.
-    ``grasp_turn`` is Sort's rule for the yaw it grasps at (GRASP_TURNS).
+    ``grasp_turn`` is Sort's rule for the yaw it grasps at (GRASP_TURNS); ``short_turn`` the
+    share of its turn Sort's first approach makes on purpose (SortExpert.pick).
     """
     if task_env.spec.name.startswith("sort"):
-        return SortExpert(task_env, miss, grasp_turn)
+        return SortExpert(task_env, miss, grasp_turn, short_turn)
+    if short_turn is not None:
+        raise ValueError("a short turn applies to the sort tasks, whose grasps turn the hand")
     return CubeExpert(task_env, miss)

@@ -61,6 +61,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "square carton and the bread) (default mesh)",
     )
     parser.add_argument(
+        "--turn-mistakes",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="sort tasks: share of demos whose expert first comes above the object with the "
+        "hand turned short of the grasp (0-60%% of the turn) and turns the rest there; "
+        "training learns the turn in place, not the short approach (default 0)",
+    )
+    parser.add_argument(
         "--dagger",
         type=Path,
         metavar="CKPT",
@@ -113,6 +122,7 @@ def run(args: argparse.Namespace) -> int:
             action_noise=args.action_noise,
             mistakes=args.mistakes,
             grasp_turn=args.grasp_turn,
+            turn_mistakes=args.turn_mistakes,
             dagger=args.dagger,
             expert_share=args.expert_share,
         )

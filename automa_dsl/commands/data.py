@@ -79,6 +79,12 @@ def run_info(args: argparse.Namespace) -> int:
             "go or grasps beside its target, then recovers; training skips the miss "
             "(`labels/imitate`)"
         )
+    if summary.get("turn_mistakes"):
+        print(
+            f"  collected with turn mistakes {summary['turn_mistakes']:g}: that share of demos "
+            "first comes above the object turned short, then turns the rest; training skips "
+            "the short approach (`labels/imitate`)"
+        )
     if summary["grasp_turn"] != "mesh":
         print(
             f"  expert grasp turn {summary['grasp_turn']!r}: it turns the hand only as far as "
