@@ -49,6 +49,7 @@ DEMO_SUFFIXES = (
     "-300demos-mistakes50-stopclose-needed-dagger1",
     "-600demos-mistakes50-stopclose-needed",
     "-900demos-mistakes50-stopclose-needed",
+    "-300demos-mistakes50-stopclose-needed-turnshort",
     "-600demos-mistakes50",
     "-900demos-mistakes50",
 )
@@ -93,6 +94,9 @@ EXPERTS = {
     ),
     "-900demos-mistakes50-stopclose-needed": (
         f"{STOP_CLOSE}, --grasp-turn needed, the 600-demo set's scenes and 300 more"
+    ),
+    "-300demos-mistakes50-stopclose-needed-turnshort": (
+        f"{STOP_CLOSE}, --grasp-turn needed, --turn-mistakes 0.5"
     ),
 }
 # Image size of a collection, where it is not 128 px.
@@ -156,6 +160,9 @@ VARIANTS = {
     "-6k-chunk10-retrained": (
         "6,000 steps, action chunks of 10, trained again with the same seeds on the same "
         "episode seeds collected again"
+    ),
+    "-6k-chunk10-image": (
+        "6,000 steps, action chunks of 10, CTRL also reads the image (*_chunk10_image.hier)"
     ),
 }
 RETRAINED = "-6k-chunk10-retrained"
