@@ -161,6 +161,10 @@ VARIANTS = {
         "6,000 steps, action chunks of 10, trained again with the same seeds on the same "
         "episode seeds collected again"
     ),
+    "-6k-chunk10-grasp": (
+        "6,000 steps, action chunks of 10, + Grasp, the yaw of the next close "
+        "(*_chunk10_grasp.hier, labels from grasp_yaw.py)"
+    ),
     "-6k-chunk10-image": (
         "6,000 steps, action chunks of 10, CTRL also reads the image (*_chunk10_image.hier)"
     ),
