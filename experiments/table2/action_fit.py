@@ -40,10 +40,13 @@ def r_squared(prediction: np.ndarray, label: np.ndarray) -> list[float]:
     return scores
 
 
-def load_or_exit(checkpoint: str, dataset: str, split: str) -> SplitDemos:
-    """The checkpoint with its validation demos (or 30 training demos), or a one-line exit."""
+def load_or_exit(
+    checkpoint: str, dataset: str, split: str, train_demos: int = TRAIN_DEMOS
+) -> SplitDemos:
+    """The checkpoint with its validation demos (or ``train_demos`` training demos), or a
+    one-line exit."""
     try:
-        limit = TRAIN_DEMOS if split == "train" else None
+        limit = train_demos if split == "train" else None
         return load_split(checkpoint, dataset, split, max_demos=limit)
     except (PolicyError, PolicyDataError, CheckpointError) as error:
         raise SystemExit(f"error: {error}") from None

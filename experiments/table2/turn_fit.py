@@ -18,11 +18,9 @@ import argparse
 
 import numpy as np
 import torch
+from action_fit import load_or_exit
 
-from automa_robot.inspect import load_split, predict
-from automa_robot.policy_data import PolicyDataError
-from automa_robot.rollout import PolicyError
-from compiler.checkpoint import CheckpointError
+from automa_robot.inspect import predict
 
 TURN = 5  # rz in the 7-wide OSC action (dx, dy, dz, rx, ry, rz, grip)
 TRAIN_DEMOS = 120
@@ -40,11 +38,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=15)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    try:
-        limit = TRAIN_DEMOS if args.split == "train" else None
-        loaded = load_split(args.checkpoint, args.dataset, args.split, max_demos=limit)
-    except (PolicyError, PolicyDataError, CheckpointError) as error:
-        raise SystemExit(f"error: {error}") from None
+    loaded = load_or_exit(args.checkpoint, args.dataset, args.split, TRAIN_DEMOS)
     output_name = loaded.plan.output
     predictions, labels = [], []
     for batch, output in predict(loaded, batch_size=256):
