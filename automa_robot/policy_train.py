@@ -39,6 +39,7 @@ from automa_robot.image_store import IMAGE_STORES
 from compiler.baselines import ImageBCConfig
 from compiler.batch import Batch, Demos, make_batch
 from compiler.config import ConfigError, CurriculumStage, LossConfig, ModelConfig, TrainConfig
+from compiler.plan import Plan
 from compiler.run_log import RunLog
 
 BASELINES = ("modattn", "image-bc")
@@ -160,6 +161,7 @@ class RunConfig:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready."""
         data = asdict(self)
+        data["train"]["loss"] = self.train.loss.to_dict()
         # Left out when unused, so the configs (and digests) of earlier runs stay as they were.
         if not data["data"]["input_noise"]:
             del data["data"]["input_noise"]
@@ -236,6 +238,19 @@ def load_config(path: str | Path) -> RunConfig:
     if not isinstance(data, dict):
         raise ConfigError(f"`{path}`: the config must be a table/object at the top")
     return config_from_dict(data, str(path))
+
+
+def _check_action_dim_weights(loss: LossConfig, plan: Plan) -> None:
+    """A one-line error when `action_dim_weights` does not match the output's width."""
+    if not loss.action_dim_weights:
+        return
+    head = next(head for head in plan.heads if head.output)
+    if len(loss.action_dim_weights) != head.dim:
+        raise ConfigError(
+            f"[train.loss] action_dim_weights has {len(loss.action_dim_weights)} "
+            f"weights, but `{head.module}` predicts {head.dim} action dimensions; "
+            f"give {head.dim} weights"
+        )
 
 
 def config_digest(config: RunConfig) -> str:
@@ -603,6 +618,7 @@ def train_policy(
     image_bc = run_config.baseline == "image-bc"
     batches = BatchPlan(model.plan, train_demos, run_config, world, action_only=image_bc)
     batches(0)  # data that does not fit the plan fails before anything is written
+    _check_action_dim_weights(run_config.train.loss, model.plan)
     trainer = Trainer(model, dataclasses.replace(run_config.train, threads=None))
     if world.size > 1:
         from torch.nn.parallel import DistributedDataParallel

@@ -106,11 +106,28 @@ class LossConfig:
     subtask_weight: float = 1.0
     action_weight: float = 1.0
     curriculum: tuple[CurriculumStage, ...] = ()
+    # Within the action loss: one weight per action dimension (empty: all 1), and how much
+    # more an element counts per unit of its label's size, 1 + k * |label|. Labels are
+    # z-scored, so a large |label| is a rare action for its dimension (Sort's opening turn
+    # is ~4% of the rz labels); averaged uniformly, such steps weigh next to nothing.
+    action_dim_weights: tuple[float, ...] = ()
+    action_magnitude_weight: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("hierarchy_weight", "subtask_weight", "action_weight"):
             value = getattr(self, name)
             _require(value >= 0.0, f"LossConfig.{name} must be >= 0, got {value}")
+        object.__setattr__(self, "action_dim_weights", tuple(self.action_dim_weights))
+        _require(
+            all(weight >= 0.0 for weight in self.action_dim_weights)
+            and (not self.action_dim_weights or sum(self.action_dim_weights) > 0),
+            "LossConfig.action_dim_weights must be >= 0 and not all 0, "
+            f"got {list(self.action_dim_weights)}",
+        )
+        _require(
+            self.action_magnitude_weight >= 0.0,
+            f"LossConfig.action_magnitude_weight must be >= 0, got {self.action_magnitude_weight}",
+        )
         _require(
             self.hierarchy_weight + self.subtask_weight + self.action_weight > 0,
             "LossConfig: every weight is 0, so nothing is trained; set action_weight=1.0",
@@ -122,7 +139,7 @@ class LossConfig:
         )
 
     @classmethod
-    def staged(cls, attention_steps: int, subtask_steps: int, **weights: float) -> LossConfig:
+    def staged(cls, attention_steps: int, subtask_steps: int, **weights: Any) -> LossConfig:
         """Attention losses first, then sub-task heads as well, then the action as well."""
         curriculum = (
             CurriculumStage(attention_steps, hierarchy=True, subtask=False, action=False),
@@ -141,9 +158,19 @@ class LossConfig:
                 )
         return (self.hierarchy_weight, self.subtask_weight, self.action_weight)
 
+    @property
+    def weighs_action_elements(self) -> bool:
+        """Whether the action loss weighs its elements unevenly."""
+        return bool(self.action_dim_weights) or self.action_magnitude_weight > 0
+
     def to_dict(self) -> dict[str, Any]:
-        """A JSON-ready dict."""
-        return asdict(self)
+        """A JSON-ready dict; the element weights only when used, so older digests hold."""
+        data = asdict(self)
+        if not self.action_dim_weights:
+            del data["action_dim_weights"]
+        if not self.action_magnitude_weight:
+            del data["action_magnitude_weight"]
+        return data
 
 
 @dataclass(frozen=True)
@@ -188,4 +215,4 @@ class TrainConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict."""
-        return asdict(self)
+        return {**asdict(self), "loss": self.loss.to_dict()}

@@ -136,6 +136,37 @@ def head_loss(
     return F.l1_loss(prediction, label)
 
 
+def weighted_action_loss(
+    head: HeadPlan,
+    prediction: torch.Tensor,
+    label: torch.Tensor,
+    present: torch.Tensor | None,
+    config: LossConfig,
+) -> torch.Tensor:
+    """L1 with per-element weights: the dimension's weight times 1 + k * |label|.
+
+    Normalised by the weights' sum, so the action term keeps its scale beside L_h and
+    L_sub and only the balance within it moves (toward the rare, large actions).
+    """
+    if present is not None and not bool(present.all()):
+        if not bool(present.any()):
+            return prediction.sum() * 0.0
+        prediction, label = prediction[present], label[present]
+    weights = torch.ones_like(label)
+    if config.action_dim_weights:
+        if len(config.action_dim_weights) != head.dim:
+            raise ValueError(
+                f"LossConfig.action_dim_weights has {len(config.action_dim_weights)} weights "
+                f"but `{head.module}` predicts {head.dim} action dimensions"
+            )
+        per_dim = label.new_tensor(config.action_dim_weights)
+        # Chunks are step-major: element t * dim + d is dimension d of step t.
+        weights = weights * per_dim.repeat(head.horizon)
+    if config.action_magnitude_weight > 0:
+        weights = weights * (1.0 + config.action_magnitude_weight * label.detach().abs())
+    return (weights * (prediction - label).abs()).sum() / weights.sum().clamp_min(1e-12)
+
+
 def compute_losses(
     plan: Plan,
     output: ModelOutput,
@@ -157,12 +188,16 @@ def compute_losses(
     for head in plan.heads:
         if head.module not in batch.labels:
             continue
-        loss = head_loss(
+        arguments = (
             head,
             output.predictions[head.module],
             batch.labels[head.module],
             batch.present.get(head.module),
         )
+        if head.output and config.weighs_action_elements:
+            loss = weighted_action_loss(*arguments, config)
+        else:
+            loss = head_loss(*arguments)
         if head.output:
             action = loss
         else:

@@ -18,6 +18,7 @@ from compiler.losses import (
     head_loss,
     hierarchy_loss,
     module_hierarchy_loss,
+    weighted_action_loss,
 )
 from compiler.model import build_model
 from compiler.synthetic import generate
@@ -59,6 +60,53 @@ def test_head_losses_by_type_by_hand() -> None:
     present = torch.tensor([True, False])
     loss = head_loss(ctrl, torch.tensor([[0.0] * 7, [9.0] * 7]), torch.zeros(2, 7), present)
     assert loss.item() == 0.0
+
+
+def test_weighted_action_loss_by_hand() -> None:
+    plan = lower(load(ROOT / "hierarchies" / "stack_dist.hier"))
+    # Two dimensions over a two-step chunk: elements are (step 0: d0, d1, step 1: d0, d1).
+    chunked = plan.head("CTRL").model_copy(update={"dim": 2, "horizon": 2})
+    zero, label = torch.zeros(1, 4), torch.tensor([[1.0, 2.0, 3.0, 4.0]])
+    per_dim = LossConfig(action_dim_weights=(1.0, 3.0))
+    # Weights tile step by step, (1, 3, 1, 3): (1 + 6 + 3 + 12) / 8. Tiled the other way,
+    # (1, 1, 3, 3), it would be 24 / 8.
+    loss = weighted_action_loss(chunked, zero, label, None, per_dim)
+    assert loss.item() == pytest.approx(22 / 8)
+    # 1 + k |label| with k = 1 on a rare large label: errors (0, 2) weigh (1, 3) -> 6 / 4.
+    single = plan.head("CTRL").model_copy(update={"dim": 2})
+    by_size = LossConfig(action_magnitude_weight=1.0)
+    loss = weighted_action_loss(
+        single, torch.zeros(1, 2), torch.tensor([[0.0, 2.0]]), None, by_size
+    )
+    assert loss.item() == pytest.approx(1.5)
+    assert head_loss(single, torch.zeros(1, 2), torch.tensor([[0.0, 2.0]]), None).item() == 1.0
+    # Missing labels are left out, as in head_loss.
+    present = torch.tensor([True, False])
+    rows = torch.tensor([[0.0, 0.0], [9.0, 9.0]])
+    assert weighted_action_loss(single, rows, torch.zeros(2, 2), present, by_size).item() == 0.0
+    with pytest.raises(ValueError, match="has 2 weights but `CTRL` predicts 7"):
+        weighted_action_loss(plan.head("CTRL"), torch.zeros(1, 7), torch.zeros(1, 7), None, per_dim)
+
+
+def test_compute_losses_weighs_action_elements_only_when_asked() -> None:
+    plan = lower(load(ROOT / "hierarchies" / "synthetic.hier"))
+    model = build_model(plan, SMALL)
+    demos = generate(4, seed=6)
+    batch = make_batch(plan, demos, [0, 1, 2, 3])
+    output = model(batch.inputs, need_attention=True)
+    plain = compute_losses(plan, output, batch, LossConfig())
+    head = next(head for head in plan.heads if head.output)
+    label, prediction = batch.labels[head.module], output.predictions[head.module]
+    assert plain.action.item() == pytest.approx(head_loss(head, prediction, label, None).item())
+    weighted = LossConfig(action_magnitude_weight=2.0)
+    terms = compute_losses(plan, output, batch, weighted)
+    expected = weighted_action_loss(head, prediction, label, None, weighted)
+    assert terms.action.item() == pytest.approx(expected.item())
+    assert terms.action.item() != pytest.approx(plain.action.item())
+    # Left out of the dict form when unused, so the digests of earlier configs hold.
+    assert "action_magnitude_weight" not in TrainConfig().to_dict()["loss"]
+    assert "action_dim_weights" not in TrainConfig().to_dict()["loss"]
+    assert TrainConfig(loss=weighted).to_dict()["loss"]["action_magnitude_weight"] == 2.0
 
 
 def test_slot_spans_follow_the_pattern_even_when_values_repeat() -> None:
@@ -162,6 +210,9 @@ def test_mask_mode_none_trains_no_hierarchy_loss_and_curriculum_stages_switch_te
             "increasing steps",
         ),
         (lambda: CurriculumStage(5, False, False, False), "trains nothing"),
+        (lambda: LossConfig(action_dim_weights=(0.0, 0.0)), "not all 0"),
+        (lambda: LossConfig(action_dim_weights=(1.0, -1.0)), "action_dim_weights must be >= 0"),
+        (lambda: LossConfig(action_magnitude_weight=-0.5), "action_magnitude_weight must be >= 0"),
         (lambda: TrainConfig(learning_rate=3.0), "try 3e-4"),
         (lambda: TrainConfig(batch_size=0), "batch_size must be positive"),
     ],

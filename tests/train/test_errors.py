@@ -154,6 +154,13 @@ def test_bad_config(tmp_path: Path, lift_data: Path, capsys: pytest.CaptureFixtu
     config.write_text("[train]\nlearning_rate = 7.0\n")
     assert train_with(config) == 2
     assert "learning_rate" in _one_line(capsys, "train")
+    # Checked against the hierarchy's action before anything is written.
+    config.write_text("[train.loss]\naction_dim_weights = [1.0, 2.0]\n")
+    assert train_with(config) == 2
+    assert "has 2 weights, but `CTRL` predicts 7 action dimensions; give 7" in _one_line(
+        capsys, "train"
+    )
+    assert not (tmp_path / "r" / "latest.ckpt").exists()
 
 
 def test_robot_flags_need_data(capsys: pytest.CaptureFixture, tmp_path: Path) -> None:
