@@ -240,17 +240,18 @@ def load_config(path: str | Path) -> RunConfig:
     return config_from_dict(data, str(path))
 
 
-def _check_action_dim_weights(loss: LossConfig, plan: Plan) -> None:
-    """A one-line error when `action_dim_weights` does not match the output's width."""
-    if not loss.action_dim_weights:
-        return
+def _check_action_weights(loss: LossConfig, plan: Plan) -> None:
+    """A one-line error when a per-dimension loss weight does not match the output's width."""
     head = next(head for head in plan.heads if head.output)
-    if len(loss.action_dim_weights) != head.dim:
-        raise ConfigError(
-            f"[train.loss] action_dim_weights has {len(loss.action_dim_weights)} "
-            f"weights, but `{head.module}` predicts {head.dim} action dimensions; "
-            f"give {head.dim} weights"
-        )
+    per_dim = {"action_dim_weights": loss.action_dim_weights}
+    if loss.magnitude_per_dim:
+        per_dim["action_magnitude_weight"] = loss.magnitude_weights
+    for name, weights in per_dim.items():
+        if weights and len(weights) != head.dim:
+            raise ConfigError(
+                f"[train.loss] {name} has {len(weights)} weights, but `{head.module}` "
+                f"predicts {head.dim} action dimensions; give {head.dim} weights"
+            )
 
 
 def config_digest(config: RunConfig) -> str:
@@ -618,7 +619,7 @@ def train_policy(
     image_bc = run_config.baseline == "image-bc"
     batches = BatchPlan(model.plan, train_demos, run_config, world, action_only=image_bc)
     batches(0)  # data that does not fit the plan fails before anything is written
-    _check_action_dim_weights(run_config.train.loss, model.plan)
+    _check_action_weights(run_config.train.loss, model.plan)
     trainer = Trainer(model, dataclasses.replace(run_config.train, threads=None))
     if world.size > 1:
         from torch.nn.parallel import DistributedDataParallel

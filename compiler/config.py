@@ -81,6 +81,15 @@ class ModelConfig:
         return asdict(self)
 
 
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _shown(value: object) -> object:
+    """A value as the config file wrote it (tuples as lists)."""
+    return list(value) if isinstance(value, tuple) else value
+
+
 @dataclass(frozen=True)
 class CurriculumStage:
     """Until step `until` (exclusive), train only the loss terms switched on here."""
@@ -107,17 +116,28 @@ class LossConfig:
     action_weight: float = 1.0
     curriculum: tuple[CurriculumStage, ...] = ()
     # Within the action loss: one weight per action dimension (empty: all 1), and how much
-    # more an element counts per unit of its label's size, 1 + k * |label|. Labels are
-    # z-scored, so a large |label| is a rare action for its dimension (Sort's opening turn
-    # is ~4% of the rz labels); averaged uniformly, such steps weigh next to nothing.
+    # more an element counts per unit of its label's size, 1 + k * |label|, with one k for
+    # every dimension or one per dimension. Labels are z-scored, so a large |label| is a rare
+    # action for its dimension (Sort's opening turn is ~4% of the rz labels); averaged
+    # uniformly, such steps weigh next to nothing.
     action_dim_weights: tuple[float, ...] = ()
-    action_magnitude_weight: float = 0.0
+    action_magnitude_weight: float | tuple[float, ...] = 0.0
 
     def __post_init__(self) -> None:
         for name in ("hierarchy_weight", "subtask_weight", "action_weight"):
             value = getattr(self, name)
             _require(value >= 0.0, f"LossConfig.{name} must be >= 0, got {value}")
         object.__setattr__(self, "action_dim_weights", tuple(self.action_dim_weights))
+        if isinstance(self.action_magnitude_weight, (list, tuple)):
+            object.__setattr__(self, "action_magnitude_weight", tuple(self.action_magnitude_weight))
+        for name, values in (
+            ("action_dim_weights", self.action_dim_weights),
+            ("action_magnitude_weight", self.magnitude_weights),
+        ):
+            _require(
+                all(_is_number(value) for value in values),
+                f"LossConfig.{name} must be numbers, got {_shown(getattr(self, name))}",
+            )
         _require(
             all(weight >= 0.0 for weight in self.action_dim_weights)
             and (not self.action_dim_weights or sum(self.action_dim_weights) > 0),
@@ -125,8 +145,9 @@ class LossConfig:
             f"got {list(self.action_dim_weights)}",
         )
         _require(
-            self.action_magnitude_weight >= 0.0,
-            f"LossConfig.action_magnitude_weight must be >= 0, got {self.action_magnitude_weight}",
+            all(k >= 0.0 for k in self.magnitude_weights) and bool(self.magnitude_weights),
+            "LossConfig.action_magnitude_weight must be >= 0 (one number, or one per action "
+            f"dimension), got {_shown(self.action_magnitude_weight)}",
         )
         _require(
             self.hierarchy_weight + self.subtask_weight + self.action_weight > 0,
@@ -159,16 +180,27 @@ class LossConfig:
         return (self.hierarchy_weight, self.subtask_weight, self.action_weight)
 
     @property
+    def magnitude_weights(self) -> tuple[float, ...]:
+        """The k of 1 + k * |label|: one for every dimension, or one per dimension."""
+        value = self.action_magnitude_weight
+        return value if isinstance(value, tuple) else (value,)
+
+    @property
+    def magnitude_per_dim(self) -> bool:
+        """Whether `action_magnitude_weight` gives one k per action dimension."""
+        return isinstance(self.action_magnitude_weight, tuple)
+
+    @property
     def weighs_action_elements(self) -> bool:
         """Whether the action loss weighs its elements unevenly."""
-        return bool(self.action_dim_weights) or self.action_magnitude_weight > 0
+        return bool(self.action_dim_weights) or any(k > 0 for k in self.magnitude_weights)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict; the element weights only when used, so older digests hold."""
         data = asdict(self)
         if not self.action_dim_weights:
             del data["action_dim_weights"]
-        if not self.action_magnitude_weight:
+        if self.action_magnitude_weight == 0.0:
             del data["action_magnitude_weight"]
         return data
 

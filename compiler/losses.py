@@ -154,17 +154,28 @@ def weighted_action_loss(
         prediction, label = prediction[present], label[present]
     weights = torch.ones_like(label)
     if config.action_dim_weights:
-        if len(config.action_dim_weights) != head.dim:
-            raise ValueError(
-                f"LossConfig.action_dim_weights has {len(config.action_dim_weights)} weights "
-                f"but `{head.module}` predicts {head.dim} action dimensions"
-            )
-        per_dim = label.new_tensor(config.action_dim_weights)
-        # Chunks are step-major: element t * dim + d is dimension d of step t.
-        weights = weights * per_dim.repeat(head.horizon)
-    if config.action_magnitude_weight > 0:
-        weights = weights * (1.0 + config.action_magnitude_weight * label.detach().abs())
+        weights = weights * _per_element(
+            head, label, config.action_dim_weights, "action_dim_weights"
+        )
+    if config.magnitude_per_dim:
+        k = _per_element(head, label, config.magnitude_weights, "action_magnitude_weight")
+        weights = weights * (1.0 + k * label.detach().abs())
+    elif config.magnitude_weights[0] > 0:
+        weights = weights * (1.0 + config.magnitude_weights[0] * label.detach().abs())
     return (weights * (prediction - label).abs()).sum() / weights.sum().clamp_min(1e-12)
+
+
+def _per_element(
+    head: HeadPlan, label: torch.Tensor, per_dim: tuple[float, ...], name: str
+) -> torch.Tensor:
+    """One value per action dimension, tiled over the chunk's steps."""
+    if len(per_dim) != head.dim:
+        raise ValueError(
+            f"LossConfig.{name} has {len(per_dim)} weights "
+            f"but `{head.module}` predicts {head.dim} action dimensions"
+        )
+    # Chunks are step-major: element t * dim + d is dimension d of step t.
+    return label.new_tensor(per_dim).repeat(head.horizon)
 
 
 def compute_losses(

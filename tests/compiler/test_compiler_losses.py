@@ -80,12 +80,25 @@ def test_weighted_action_loss_by_hand() -> None:
     )
     assert loss.item() == pytest.approx(1.5)
     assert head_loss(single, torch.zeros(1, 2), torch.tensor([[0.0, 2.0]]), None).item() == 1.0
+    # One k per dimension, tiled like the dimension weights: k = (0, 1) on labels of 2
+    # weighs (1, 3, 1, 3), so errors (0, 2, 0, 2) give 12 / 8. One k = 1 for every
+    # dimension weighs them evenly: the plain mean, 1.
+    only_second = LossConfig(action_magnitude_weight=(0.0, 1.0))
+    twos = torch.full((1, 4), 2.0)
+    errors = torch.tensor([[2.0, 0.0, 2.0, 0.0]])
+    loss = weighted_action_loss(chunked, errors, twos, None, only_second)
+    assert loss.item() == pytest.approx(12 / 8)
+    assert weighted_action_loss(chunked, errors, twos, None, by_size).item() == pytest.approx(1.0)
     # Missing labels are left out, as in head_loss.
     present = torch.tensor([True, False])
     rows = torch.tensor([[0.0, 0.0], [9.0, 9.0]])
     assert weighted_action_loss(single, rows, torch.zeros(2, 2), present, by_size).item() == 0.0
     with pytest.raises(ValueError, match="has 2 weights but `CTRL` predicts 7"):
         weighted_action_loss(plan.head("CTRL"), torch.zeros(1, 7), torch.zeros(1, 7), None, per_dim)
+    with pytest.raises(ValueError, match="action_magnitude_weight has 2 weights but `CTRL`"):
+        weighted_action_loss(
+            plan.head("CTRL"), torch.zeros(1, 7), torch.zeros(1, 7), None, only_second
+        )
 
 
 def test_compute_losses_weighs_action_elements_only_when_asked() -> None:
@@ -107,6 +120,9 @@ def test_compute_losses_weighs_action_elements_only_when_asked() -> None:
     assert "action_magnitude_weight" not in TrainConfig().to_dict()["loss"]
     assert "action_dim_weights" not in TrainConfig().to_dict()["loss"]
     assert TrainConfig(loss=weighted).to_dict()["loss"]["action_magnitude_weight"] == 2.0
+    per_dim = TrainConfig(loss=LossConfig(action_magnitude_weight=[0.0, 1.0])).to_dict()
+    assert per_dim["loss"]["action_magnitude_weight"] == (0.0, 1.0)
+    assert not LossConfig(action_magnitude_weight=(0.0, 0.0)).weighs_action_elements
 
 
 def test_slot_spans_follow_the_pattern_even_when_values_repeat() -> None:
@@ -213,6 +229,15 @@ def test_mask_mode_none_trains_no_hierarchy_loss_and_curriculum_stages_switch_te
         (lambda: LossConfig(action_dim_weights=(0.0, 0.0)), "not all 0"),
         (lambda: LossConfig(action_dim_weights=(1.0, -1.0)), "action_dim_weights must be >= 0"),
         (lambda: LossConfig(action_magnitude_weight=-0.5), "action_magnitude_weight must be >= 0"),
+        (
+            lambda: LossConfig(action_magnitude_weight=(1.0, -0.5)),
+            r"one per action dimension\), got \[1.0, -0.5\]",
+        ),
+        (lambda: LossConfig(action_magnitude_weight=()), "action_magnitude_weight must be >= 0"),
+        (
+            lambda: LossConfig(action_magnitude_weight="high"),  # type: ignore[arg-type]
+            "action_magnitude_weight must be numbers, got high",
+        ),
         (lambda: TrainConfig(learning_rate=3.0), "try 3e-4"),
         (lambda: TrainConfig(batch_size=0), "batch_size must be positive"),
     ],

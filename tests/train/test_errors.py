@@ -160,6 +160,11 @@ def test_bad_config(tmp_path: Path, lift_data: Path, capsys: pytest.CaptureFixtu
     assert "has 2 weights, but `CTRL` predicts 7 action dimensions; give 7" in _one_line(
         capsys, "train"
     )
+    config.write_text("[train.loss]\naction_magnitude_weight = [0, 0, 1]\n")
+    assert train_with(config) == 2
+    assert "action_magnitude_weight has 3 weights, but `CTRL` predicts 7" in _one_line(
+        capsys, "train"
+    )
     assert not (tmp_path / "r" / "latest.ckpt").exists()
 
 
