@@ -240,17 +240,17 @@ def load_config(path: str | Path) -> RunConfig:
     return config_from_dict(data, str(path))
 
 
-def _check_action_weights(loss: LossConfig, plan: Plan) -> None:
+def check_action_weights(loss: LossConfig, plan: Plan) -> None:
     """A one-line error when a per-dimension loss weight does not match the output's width."""
     head = next(head for head in plan.heads if head.output)
     per_dim = {"action_dim_weights": loss.action_dim_weights}
     if loss.magnitude_per_dim:
         per_dim["action_magnitude_weight"] = loss.magnitude_weights
     for name, weights in per_dim.items():
-        if weights and len(weights) != head.dim:
+        if weights and len(weights) != head.step_dim:
             raise ConfigError(
                 f"[train.loss] {name} has {len(weights)} weights, but `{head.module}` "
-                f"predicts {head.dim} action dimensions; give {head.dim} weights"
+                f"predicts {head.step_dim} action dimensions; give {head.step_dim} weights"
             )
 
 
@@ -619,7 +619,7 @@ def train_policy(
     image_bc = run_config.baseline == "image-bc"
     batches = BatchPlan(model.plan, train_demos, run_config, world, action_only=image_bc)
     batches(0)  # data that does not fit the plan fails before anything is written
-    _check_action_weights(run_config.train.loss, model.plan)
+    check_action_weights(run_config.train.loss, model.plan)
     trainer = Trainer(model, dataclasses.replace(run_config.train, threads=None))
     if world.size > 1:
         from torch.nn.parallel import DistributedDataParallel

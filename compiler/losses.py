@@ -169,10 +169,10 @@ def _per_element(
     head: HeadPlan, label: torch.Tensor, per_dim: tuple[float, ...], name: str
 ) -> torch.Tensor:
     """One value per action dimension, tiled over the chunk's steps."""
-    if len(per_dim) != head.dim:
+    if len(per_dim) != head.step_dim:
         raise ValueError(
             f"LossConfig.{name} has {len(per_dim)} weights "
-            f"but `{head.module}` predicts {head.dim} action dimensions"
+            f"but `{head.module}` predicts {head.step_dim} action dimensions"
         )
     # Chunks are step-major: element t * dim + d is dimension d of step t.
     return label.new_tensor(per_dim).repeat(head.horizon)

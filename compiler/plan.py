@@ -147,6 +147,11 @@ class HeadPlan(_Frozen):
     )
     output: bool = False
 
+    @property
+    def step_dim(self) -> int:
+        """Values per step: `dim` over the chunk's steps (an action chunk is step-major)."""
+        return self.dim // self.horizon
+
 
 class FocusPlan(_Frozen):
     """A source whose supervision target narrows, per sample, to the labelled part."""

@@ -65,7 +65,7 @@ def test_head_losses_by_type_by_hand() -> None:
 def test_weighted_action_loss_by_hand() -> None:
     plan = lower(load(ROOT / "hierarchies" / "stack_dist.hier"))
     # Two dimensions over a two-step chunk: elements are (step 0: d0, d1, step 1: d0, d1).
-    chunked = plan.head("CTRL").model_copy(update={"dim": 2, "horizon": 2})
+    chunked = plan.head("CTRL").model_copy(update={"dim": 4, "horizon": 2})
     zero, label = torch.zeros(1, 4), torch.tensor([[1.0, 2.0, 3.0, 4.0]])
     per_dim = LossConfig(action_dim_weights=(1.0, 3.0))
     # Weights tile step by step, (1, 3, 1, 3): (1 + 6 + 3 + 12) / 8. Tiled the other way,

@@ -7,10 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from automa_dsl.loader import load
 from automa_robot.chunks import ChunkEnsemble, action_chunks
 from automa_robot.policy_data import RobotSource, z_parameters
+from automa_robot.policy_train import ConfigError, check_action_weights
+from compiler.config import LossConfig
+from compiler.losses import weighted_action_loss
 from compiler.lower import lower
 from tests.train.conftest import LIFT, TINY, automa
 
@@ -102,3 +106,21 @@ def test_a_chunked_policy_trains_and_acts(
     assert json.loads(captured.out)["ensemble_decay"] == -2.5
     assert json.loads((run / "newest.jsonl").read_text())["ensemble_decay"] == -2.5
     assert json.loads(log.read_text())["ensemble_decay"] == 0.01
+
+
+def test_per_dimension_loss_weights_count_the_dimensions_of_one_step() -> None:
+    plan = lower(load(CHUNKED))
+    head = plan.head("CTRL")
+    assert (head.dim, head.horizon, head.step_dim) == (21, 3, 7)
+    # Seven weights, one per action dimension, tiled over the three steps of the chunk.
+    only_grip = LossConfig(action_dim_weights=(0, 0, 0, 0, 0, 0, 1))
+    error = torch.zeros(1, 21)
+    error[0, 6::7] = torch.tensor([1.0, 2.0, 3.0])  # the gripper of each step
+    error[0, 0] = 50.0  # dx: weighs nothing
+    loss = weighted_action_loss(head, error, torch.zeros(1, 21), None, only_grip)
+    assert loss.item() == pytest.approx(2.0)
+    check_action_weights(only_grip, plan)
+    turn_only = LossConfig(action_magnitude_weight=(0, 0, 0, 0, 0, 1, 0))
+    check_action_weights(turn_only, plan)
+    with pytest.raises(ConfigError, match="has 21 weights, but `CTRL` predicts 7 action"):
+        check_action_weights(LossConfig(action_magnitude_weight=(1.0,) * 21), plan)
