@@ -174,7 +174,7 @@ def _per_element(
             f"LossConfig.{name} has {len(per_dim)} weights "
             f"but `{head.module}` predicts {head.step_dim} action dimensions"
         )
-    # Chunks are step-major: element t * dim + d is dimension d of step t.
+    # Chunks are step-major: element t * step_dim + d is dimension d of step t.
     return label.new_tensor(per_dim).repeat(head.horizon)
 
 

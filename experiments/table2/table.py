@@ -168,6 +168,18 @@ VARIANTS = {
     "-6k-chunk10-image": (
         "6,000 steps, action chunks of 10, CTRL also reads the image (*_chunk10_image.hier)"
     ),
+    "-6k-chunk10-mag1": (
+        "6,000 steps, action chunks of 10, action loss weighted by 1 + abs(label) "
+        "(action_magnitude.toml)"
+    ),
+    "-6k-chunk10-mag1-seed1": (
+        "6,000 steps, action chunks of 10, action loss weighted by 1 + abs(label) "
+        "(action_magnitude.toml), training seed 1"
+    ),
+    "-6k-chunk10-turnmag1": (
+        "6,000 steps, action chunks of 10, the turn's (rz) action loss weighted by 1 + abs(label) "
+        "(turn_magnitude.toml)"
+    ),
 }
 RETRAINED = "-6k-chunk10-retrained"
 # Evaluations of a trained run with another `eval --ensemble-decay`: the run they evaluate.
