@@ -157,11 +157,10 @@ def weighted_action_loss(
         weights = weights * _per_element(
             head, label, config.action_dim_weights, "action_dim_weights"
         )
+    k: torch.Tensor | float = config.magnitude_weights[0]
     if config.magnitude_per_dim:
         k = _per_element(head, label, config.magnitude_weights, "action_magnitude_weight")
-        weights = weights * (1.0 + k * label.detach().abs())
-    elif config.magnitude_weights[0] > 0:
-        weights = weights * (1.0 + config.magnitude_weights[0] * label.detach().abs())
+    weights = weights * (1.0 + k * label.detach().abs())
     return (weights * (prediction - label).abs()).sum() / weights.sum().clamp_min(1e-12)
 
 
