@@ -180,6 +180,14 @@ VARIANTS = {
         "6,000 steps, action chunks of 10, the turn's (rz) action loss weighted by 1 + abs(label) "
         "(turn_magnitude.toml)"
     ),
+    "-6k-chunk10-offset": (
+        "6,000 steps, action chunks of 10, + Offset, the object from the hand in 3-D "
+        "(*_chunk10_offset.hier, labels from target_offset.py)"
+    ),
+    "-6k-chunk10-offset-seed1": (
+        "6,000 steps, action chunks of 10, + Offset, the object from the hand in 3-D "
+        "(*_chunk10_offset.hier, labels from target_offset.py), training seed 1"
+    ),
 }
 RETRAINED = "-6k-chunk10-retrained"
 # Evaluations of a trained run with another `eval --ensemble-decay`: the run they evaluate.
