@@ -13,16 +13,12 @@ lies. OUT is written beside itself and renamed into place; IN is not changed.
 
 from __future__ import annotations
 
-import os
-import shutil
 import sys
 from pathlib import Path
 
-import h5py
 import numpy as np
+from label_field import add_label
 from scipy.spatial.transform import Rotation
-
-from automa_robot.dataset import temp_beside
 
 POSE_KEY = "obs/robot0_eef_pose"  # position, rotation vector, finger opening
 CLOSED = 0.0  # a gripper action above this closes the hand
@@ -57,18 +53,9 @@ def grasp_yaw(actions: np.ndarray, pose: np.ndarray) -> np.ndarray:
 
 def main(source: Path, out: Path) -> None:
     """Copy ``source`` to ``out`` with `labels/grasp_yaw` in every demo."""
-    temp = temp_beside(out, ".tmp")
-    try:
-        shutil.copyfile(source, temp)
-        with h5py.File(temp, "r+") as data_file:
-            for demo in data_file["data"].values():
-                label = grasp_yaw(demo["actions"][:], demo[POSE_KEY][:])
-                if "labels/grasp_yaw" in demo:
-                    del demo["labels/grasp_yaw"]
-                demo.create_dataset("labels/grasp_yaw", data=label)
-        os.replace(temp, out)
-    finally:
-        temp.unlink(missing_ok=True)
+    add_label(
+        source, out, "grasp_yaw", lambda demo: grasp_yaw(demo["actions"][:], demo[POSE_KEY][:])
+    )
 
 
 if __name__ == "__main__":

@@ -15,15 +15,12 @@ gets wrong. OUT is written beside itself and renamed into place; IN is not chang
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
-
-from automa_robot.dataset import temp_beside
+from label_field import add_label
 
 DECIMETRES_PER_METRE = 10.0
 
@@ -40,18 +37,7 @@ def target_offset(demo: h5py.Group) -> np.ndarray:
 
 def main(source: Path, out: Path) -> None:
     """Copy ``source`` to ``out`` with `labels/target_offset` in every demo."""
-    temp = temp_beside(out, ".tmp")
-    try:
-        shutil.copyfile(source, temp)
-        with h5py.File(temp, "r+") as data_file:
-            for demo in data_file["data"].values():
-                label = target_offset(demo)
-                if "labels/target_offset" in demo:
-                    del demo["labels/target_offset"]
-                demo.create_dataset("labels/target_offset", data=label)
-        os.replace(temp, out)
-    finally:
-        temp.unlink(missing_ok=True)
+    add_label(source, out, "target_offset", target_offset)
 
 
 if __name__ == "__main__":
