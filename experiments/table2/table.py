@@ -188,6 +188,11 @@ VARIANTS = {
         "6,000 steps, action chunks of 10, + Offset, the object from the hand in 3-D "
         "(*_chunk10_offset.hier, labels from target_offset.py), training seed 1"
     ),
+    "-6k-chunk10-offset-mag1": (
+        "6,000 steps, action chunks of 10, + Offset, the object from the hand in 3-D "
+        "(*_chunk10_offset.hier, labels from target_offset.py), action loss weighted by "
+        "1 + abs(label) (action_magnitude.toml)"
+    ),
 }
 RETRAINED = "-6k-chunk10-retrained"
 # Evaluations of a trained run with another `eval --ensemble-decay`: the run they evaluate.
