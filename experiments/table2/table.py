@@ -193,6 +193,11 @@ VARIANTS = {
         "(*_chunk10_offset.hier, labels from target_offset.py), action loss weighted by "
         "1 + abs(label) (action_magnitude.toml)"
     ),
+    "-6k-chunk10-offset-grown": (
+        "6,000 steps, action chunks of 10, + Offset, the object from the hand in 3-D "
+        "(*_chunk10_offset.hier, labels from target_offset.py), every module fine-tuned from "
+        "the 300-demo Sort policy (sort_dist_chunk10_offset_grown.hier, --init-from)"
+    ),
 }
 RETRAINED = "-6k-chunk10-retrained"
 # Evaluations of a trained run with another `eval --ensemble-decay`: the run they evaluate.
