@@ -198,6 +198,12 @@ VARIANTS = {
         "(*_chunk10_offset.hier, labels from target_offset.py), every module fine-tuned from "
         "the 300-demo Sort policy (sort_dist_chunk10_offset_grown.hier, --init-from)"
     ),
+    "-6k-chunk10-offset-grown-seed1": (
+        "6,000 steps, action chunks of 10, + Offset, the object from the hand in 3-D "
+        "(*_chunk10_offset.hier, labels from target_offset.py), every module fine-tuned from "
+        "the 300-demo Sort policy (sort_dist_chunk10_offset_grown.hier, --init-from), "
+        "training seed 1"
+    ),
 }
 RETRAINED = "-6k-chunk10-retrained"
 # Evaluations of a trained run with another `eval --ensemble-decay`: the run they evaluate.
