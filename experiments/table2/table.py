@@ -193,18 +193,15 @@ VARIANTS = {
         "(*_chunk10_offset.hier, labels from target_offset.py), action loss weighted by "
         "1 + abs(label) (action_magnitude.toml)"
     ),
-    "-6k-chunk10-offset-grown": (
-        "6,000 steps, action chunks of 10, + Offset, the object from the hand in 3-D "
-        "(*_chunk10_offset.hier, labels from target_offset.py), every module fine-tuned from "
-        "the 300-demo Sort policy (sort_dist_chunk10_offset_grown.hier, --init-from)"
-    ),
-    "-6k-chunk10-offset-grown-seed1": (
-        "6,000 steps, action chunks of 10, + Offset, the object from the hand in 3-D "
-        "(*_chunk10_offset.hier, labels from target_offset.py), every module fine-tuned from "
-        "the 300-demo Sort policy (sort_dist_chunk10_offset_grown.hier, --init-from), "
-        "training seed 1"
-    ),
 }
+# The grown runs are the Offset run started from a trained Sort policy.
+VARIANTS["-6k-chunk10-offset-grown"] = (
+    f"{VARIANTS['-6k-chunk10-offset']}, every module fine-tuned from the 300-demo Sort policy "
+    "(sort_dist_chunk10_offset_grown.hier, --init-from)"
+)
+VARIANTS["-6k-chunk10-offset-grown-seed1"] = (
+    f"{VARIANTS['-6k-chunk10-offset-grown']}, training seed 1"
+)
 RETRAINED = "-6k-chunk10-retrained"
 # Evaluations of a trained run with another `eval --ensemble-decay`: the run they evaluate.
 SAME_TRAINING = {f"{RETRAINED}-decay{decay}": RETRAINED for decay in ("-100", "-0.1", "0.1", "0.5")}
