@@ -194,14 +194,18 @@ VARIANTS = {
         "1 + abs(label) (action_magnitude.toml)"
     ),
 }
-# The grown runs are the Offset run started from a trained Sort policy.
-VARIANTS["-6k-chunk10-offset-grown"] = (
-    f"{VARIANTS['-6k-chunk10-offset']}, every module fine-tuned from the 300-demo Sort policy "
-    "(sort_dist_chunk10_offset_grown.hier, --init-from)"
-)
+# The grown runs are the Offset run started from a trained Sort policy: the 300-demo one
+# (training seed 0) or the 600-demo one (training seed 1).
+for _grown, _parent in (("-grown", "300-demo"), ("-grown600", "600-demo training-seed-1")):
+    VARIANTS[f"-6k-chunk10-offset{_grown}"] = (
+        f"{VARIANTS['-6k-chunk10-offset']}, every module fine-tuned from the {_parent} Sort "
+        "policy (sort_dist_chunk10_offset_grown.hier, --init-from)"
+    )
 VARIANTS["-6k-chunk10-offset-grown-seed1"] = (
     f"{VARIANTS['-6k-chunk10-offset-grown']}, training seed 1"
 )
+# The control for the grown runs' budget: their parent's steps and their own, from scratch.
+VARIANTS["-12k-chunk10-offset"] = VARIANTS["-6k-chunk10-offset"].replace("6,000", "12,000")
 RETRAINED = "-6k-chunk10-retrained"
 # Evaluations of a trained run with another `eval --ensemble-decay`: the run they evaluate.
 SAME_TRAINING = {f"{RETRAINED}-decay{decay}": RETRAINED for decay in ("-100", "-0.1", "0.1", "0.5")}
