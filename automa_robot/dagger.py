@@ -21,7 +21,7 @@ DAGGER_STREAM = 0x6461  # keeps the expert-share draws independent of the scene'
 # After this many steps in a row with no expert label (the object lies tipped over, or out
 # of the task), the rest of the rollout has nothing to teach.
 LOST_STEPS = 20
-REACTIVE_TASKS = ("sort", "sort_dist")
+REACTIVE_TASKS = ("sort", "sort_can", "sort_dist")
 
 
 class DaggerError(ValueError):

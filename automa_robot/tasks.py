@@ -1,4 +1,4 @@
-"""The five automa tasks: scene, per-episode instruction and slots, and success check."""
+"""The automa tasks: scene, per-episode instruction and slots, and success check."""
 
 from __future__ import annotations
 
@@ -75,6 +75,18 @@ TASKS: dict[str, TaskSpec] = {
             0,
             "the object's origin is inside its bin-2 compartment, 0-10 cm above the bin floor, "
             "with the gripper more than 4.24 cm away",
+            300,
+            221,
+            500,
+            goal="its bin-2 compartment",
+        ),
+        TaskSpec(
+            "sort_can",
+            "put the {object} in its bin",
+            ("object",),
+            0,
+            "as sort; the object is the can on every reset (robosuite's PickPlaceCan, the "
+            "single-object reading of the paper's Sort)",
             300,
             221,
             500,
@@ -295,6 +307,7 @@ _TASK_KWARGS: dict[str, dict[str, Any]] = {
         "placement_range": 0.15,
     },
     "sort": {"distractors": False},
+    "sort_can": {"distractors": False},
     "sort_dist": {"distractors": True},
 }
 
@@ -329,9 +342,16 @@ def _sample_cubes(task_env: TaskEnv, rng: np.random.Generator, seed: int) -> Epi
     )
 
 
+# Sort tasks whose named object is the same on every reset.
+FIXED_SORT_OBJECT = {"sort_can": "can"}
+
+
 def _sample_sort(task_env: TaskEnv, rng: np.random.Generator, seed: int) -> Episode:
     """The named object; with distractors the other three stay on the table."""
     target = int(rng.integers(len(SORT_OBJECTS)))
+    # The draw is made either way, so a fixed-object task lays out the same seed as sort.
+    if task_env.spec.name in FIXED_SORT_OBJECT:
+        target = SORT_OBJECTS.index(FIXED_SORT_OBJECT[task_env.spec.name])
     task_env.env.target_index = target
     slots = {"object": SORT_OBJECTS[target]}
     # Three distractors are the other three PickPlace objects, always all on the table.
@@ -353,5 +373,6 @@ _SAMPLERS: dict[str, Callable[[TaskEnv, np.random.Generator, int], Episode]] = {
     "stack": _sample_cubes,
     "stack_dist": _sample_cubes,
     "sort": _sample_sort,
+    "sort_can": _sample_sort,
     "sort_dist": _sample_sort,
 }

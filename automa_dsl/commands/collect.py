@@ -8,7 +8,7 @@ from pathlib import Path
 
 from automa_dsl.cli import CommandError
 
-TASK_NAMES = ("lift", "stack", "stack_dist", "sort", "sort_dist")
+TASK_NAMES = ("lift", "stack", "stack_dist", "sort", "sort_can", "sort_dist")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -22,14 +22,19 @@ PAPER = {  # Table II of the paper, success rate in %
     "ModAttn": {"lift": 96, "stack": 92, "stack_dist": 7, "sort": 88, "sort_dist": 15},
     "AutoMA": {"lift": 100, "stack": 97, "stack_dist": 81, "sort": 100, "sort_dist": 88},
 }
+# sort_can is the single-object reading of the paper's Sort ("100% with one object"), so
+# it is set beside the same column.
+for _paper in PAPER.values():
+    _paper["sort_can"] = _paper["sort"]
 METHODS = {"automa": "AutoMA", "modattn": "ModAttn", "image-bc": "Image-BC"}
-TASKS = ("lift", "stack", "stack_dist", "sort", "sort_dist")
+TASKS = ("lift", "stack", "stack_dist", "sort", "sort_can", "sort_dist")
 # The dataset suffix of each task's main rows: the largest set all three methods ran on.
 MAIN_DATA = {
     "lift": "",
     "stack": "-300demos",
     "stack_dist": "-300demos",
     "sort": "-recollected",
+    "sort_can": "-300demos-mistakes50-stopclose-needed",  # no baseline ran on it
     "sort_dist": "-recollected",
 }
 DEMO_SUFFIXES = (

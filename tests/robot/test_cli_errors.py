@@ -60,8 +60,8 @@ def test_collect_rejects_unknown_task():
     assert_one_line_error(run("collect", "juggle", "--demos", "1"), "automa tasks")
 
 
-def test_tasks_lists_all_five():
+def test_tasks_lists_all_six():
     result = run("tasks", "--json")
     assert result.returncode == 0
-    for task in ("lift", "stack", "stack_dist", "sort", "sort_dist"):
+    for task in ("lift", "stack", "stack_dist", "sort", "sort_can", "sort_dist"):
         assert f'"{task}"' in result.stdout

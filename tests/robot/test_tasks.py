@@ -57,3 +57,34 @@ def test_robomimic_layout_and_labels(datasets, task):
             demo["labels/eef_pos"][:], demo["obs/robot0_eef_pos"][:], atol=1e-4
         )
         assert demo["labels/eef_visible"][0]
+
+
+def test_sort_can_names_the_can_alone_on_every_reset(datasets):
+    with h5py.File(datasets["sort_can"], "r") as handle:
+        for name in demo_names(handle):
+            demo = handle["data"][name]
+            assert json.loads(demo.attrs["slots"])["object"] == "can"
+            assert json.loads(demo.attrs["object_names"]) == ["can", "bin"]
+
+
+def test_sort_can_lays_out_a_seed_as_sort_does_with_the_can_in_place_of_the_named_object():
+    from automa_robot.tasks import SORT_OBJECTS, TaskEnv
+
+    fixed, varied = TaskEnv("sort_can", image_size=0), TaskEnv("sort", image_size=0)
+    try:
+        named = set()
+        for seed in range(4):
+            fixed.reset(seed)
+            episode = varied.reset(seed)
+            named.add(episode.slots["object"])
+            can = fixed.env.object_pos(SORT_OBJECTS.index("can"))
+            others = [fixed.env.object_pos(i) for i, o in enumerate(SORT_OBJECTS) if o != "can"]
+            assert can[2] < 1.5 and all(other[2] > 5 for other in others)
+            # Same seed, same arm start: the task draws the object and then overrides it.
+            np.testing.assert_allclose(
+                fixed.env.sim.data.qpos[:7], varied.env.sim.data.qpos[:7], atol=1e-6
+            )
+        assert len(named) > 1, "sort should name other objects on these seeds"
+    finally:
+        fixed.close()
+        varied.close()
