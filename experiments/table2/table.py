@@ -209,8 +209,12 @@ for _grown, _parent in (("-grown", "300-demo"), ("-grown600", "600-demo training
 VARIANTS["-6k-chunk10-offset-grown-seed1"] = (
     f"{VARIANTS['-6k-chunk10-offset-grown']}, training seed 1"
 )
-# The control for the grown runs' budget: their parent's steps and their own, from scratch.
-VARIANTS["-12k-chunk10-offset"] = VARIANTS["-6k-chunk10-offset"].replace("6,000", "12,000")
+# The control for the grown runs' budget (their parent's steps and their own, from scratch),
+# and twice that.
+for _steps in ("12", "24"):
+    VARIANTS[f"-{_steps}k-chunk10-offset"] = VARIANTS["-6k-chunk10-offset"].replace(
+        "6,000", f"{_steps},000"
+    )
 RETRAINED = "-6k-chunk10-retrained"
 # Evaluations of a trained run with another `eval --ensemble-decay`: the run they evaluate.
 SAME_TRAINING = {f"{RETRAINED}-decay{decay}": RETRAINED for decay in ("-100", "-0.1", "0.1", "0.5")}
