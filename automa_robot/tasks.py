@@ -349,7 +349,7 @@ FIXED_SORT_OBJECT = {"sort_can": "can"}
 def _sample_sort(task_env: TaskEnv, rng: np.random.Generator, seed: int) -> Episode:
     """The named object; with distractors the other three stay on the table."""
     target = int(rng.integers(len(SORT_OBJECTS)))
-    # The draw is made either way, so a fixed-object task lays out the same seed as sort.
+    # The draw is made either way, so a fixed-object task keeps sort's later draws for a seed.
     if task_env.spec.name in FIXED_SORT_OBJECT:
         target = SORT_OBJECTS.index(FIXED_SORT_OBJECT[task_env.spec.name])
     task_env.env.target_index = target

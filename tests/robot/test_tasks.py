@@ -67,7 +67,7 @@ def test_sort_can_names_the_can_alone_on_every_reset(datasets):
             assert json.loads(demo.attrs["object_names"]) == ["can", "bin"]
 
 
-def test_sort_can_lays_out_a_seed_as_sort_does_with_the_can_in_place_of_the_named_object():
+def test_sort_can_places_the_can_alone_and_keeps_sorts_draws_for_a_seed():
     from automa_robot.tasks import SORT_OBJECTS, TaskEnv
 
     fixed, varied = TaskEnv("sort_can", image_size=0), TaskEnv("sort", image_size=0)
@@ -80,7 +80,7 @@ def test_sort_can_lays_out_a_seed_as_sort_does_with_the_can_in_place_of_the_name
             can = fixed.env.object_pos(SORT_OBJECTS.index("can"))
             others = [fixed.env.object_pos(i) for i, o in enumerate(SORT_OBJECTS) if o != "can"]
             assert can[2] < 1.5 and all(other[2] > 5 for other in others)
-            # Same seed, same arm start: the task draws the object and then overrides it.
+            # Same seed, same arm start: the task still draws the object, then overrides it.
             np.testing.assert_allclose(
                 fixed.env.sim.data.qpos[:7], varied.env.sim.data.qpos[:7], atol=1e-6
             )
