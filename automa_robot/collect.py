@@ -35,7 +35,7 @@ from automa_robot.dataset import (
 )
 from automa_robot.pools import CRASH_CAUSE, stop_pool, terminate_on_sigterm
 from automa_robot.sim import configure_runtime
-from automa_robot.tasks import DEFAULT_CAMERA, build_env_kwargs, env_class_name
+from automa_robot.tasks import DEFAULT_CAMERA, TASKS, build_env_kwargs, env_class_name, task_spec
 
 MERGE_EVERY = 25  # demos between merges while the dataset is small
 # Each merge copies the whole dataset, so fixed batches would copy O(n^2) bytes. Waiting for a
@@ -72,6 +72,10 @@ class CollectConfig:
     expert_share: float = 0.0  # with --dagger, the share of steps the expert drives instead
 
     def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise DatasetError(
+                f"unknown task {self.task!r}; use one of: {', '.join(TASKS)} (`automa tasks`)"
+            )
         if not 0.0 <= self.expert_share <= 1.0:
             raise DatasetError(
                 f"expert share is a share of steps in [0, 1], got {self.expert_share}"
@@ -97,7 +101,7 @@ class CollectConfig:
             raise DatasetError(
                 f"grasp turn must be one of: {', '.join(GRASP_TURNS)}; got {self.grasp_turn!r}"
             )
-        if self.grasp_turn != "mesh" and not self.task.startswith("sort"):
+        if self.grasp_turn != "mesh" and task_spec(self.task).family != "sort":
             raise DatasetError(
                 f"--grasp-turn applies to the sort tasks, whose objects differ in symmetry; "
                 f"{self.task!r} grasps cubes; leave it out"
@@ -106,7 +110,7 @@ class CollectConfig:
             raise DatasetError(
                 f"turn mistakes is a share of episodes in [0, 1], got {self.turn_mistakes}"
             )
-        if self.turn_mistakes and not self.task.startswith("sort"):
+        if self.turn_mistakes and task_spec(self.task).family != "sort":
             raise DatasetError(
                 f"--turn-mistakes applies to the sort tasks, whose grasps turn the hand; "
                 f"{self.task!r} grasps cubes; leave it out"

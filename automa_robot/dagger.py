@@ -15,13 +15,14 @@ import numpy as np
 
 from automa_robot.episode import Demo, EpisodeRecorder
 from automa_robot.reactive import ReactiveSortExpert
-from automa_robot.tasks import TaskEnv
+from automa_robot.tasks import TASKS, TaskEnv
 
 DAGGER_STREAM = 0x6461  # keeps the expert-share draws independent of the scene's
 # After this many steps in a row with no expert label (the object lies tipped over, or out
 # of the task), the rest of the rollout has nothing to teach.
 LOST_STEPS = 20
-REACTIVE_TASKS = ("sort", "sort_can", "sort_dist")
+# The state-reactive expert knows the Sort scene only.
+REACTIVE_TASKS = tuple(name for name, spec in TASKS.items() if spec.family == "sort")
 
 
 class DaggerError(ValueError):

@@ -395,7 +395,7 @@ def make_expert(
     ``grasp_turn`` is Sort's rule for the yaw it grasps at (GRASP_TURNS); ``short_turn`` the
     share of its turn Sort's first approach makes on purpose (SortExpert.pick).
     """
-    if task_env.spec.name.startswith("sort"):
+    if task_env.spec.family == "sort":
         return SortExpert(task_env, miss, grasp_turn, short_turn)
     if short_turn is not None:
         raise ValueError("a short turn applies to the sort tasks, whose grasps turn the hand")

@@ -15,6 +15,8 @@ from automa_robot.stages import Box
 DEFAULT_ROBOT = "Panda"
 DEFAULT_CAMERA = "agentview"
 SORT_OBJECTS = ("milk", "bread", "cereal", "can")
+# "cubes": robosuite-style cubes on a table (Lift, Stack); "sort": PickPlace's objects and bins.
+TASK_FAMILIES = ("cubes", "sort")
 
 
 @dataclass(frozen=True)
@@ -30,6 +32,17 @@ class TaskSpec:
     paper_steps: int
     max_steps: int
     goal: str = ""  # where the named object must go; empty where lifting it is the task
+    # The scene, episode sampler and experts the task shares with its family.
+    family: str = field(kw_only=True)
+    # The objects every reset names, in slot order; empty where each reset draws them.
+    fixed_objects: tuple[str, ...] = field(default=(), kw_only=True)
+
+    def __post_init__(self) -> None:
+        if self.family not in TASK_FAMILIES:
+            raise ValueError(
+                f"task {self.name!r}: family must be one of {', '.join(TASK_FAMILIES)}, "
+                f"got {self.family!r}"
+            )
 
 
 TASKS: dict[str, TaskSpec] = {
@@ -44,6 +57,8 @@ TASKS: dict[str, TaskSpec] = {
             300,
             64,
             200,
+            family="cubes",
+            fixed_objects=("red",),
         ),
         TaskSpec(
             "stack",
@@ -56,6 +71,8 @@ TASKS: dict[str, TaskSpec] = {
             88,
             300,
             goal="the bottom cube",
+            family="cubes",
+            fixed_objects=("red", "green"),
         ),
         TaskSpec(
             "stack_dist",
@@ -67,6 +84,7 @@ TASKS: dict[str, TaskSpec] = {
             97,
             300,
             goal="the bottom cube",
+            family="cubes",
         ),
         TaskSpec(
             "sort",
@@ -79,6 +97,7 @@ TASKS: dict[str, TaskSpec] = {
             221,
             500,
             goal="its bin-2 compartment",
+            family="sort",
         ),
         TaskSpec(
             "sort_can",
@@ -91,6 +110,8 @@ TASKS: dict[str, TaskSpec] = {
             221,
             500,
             goal="its bin-2 compartment",
+            family="sort",
+            fixed_objects=("can",),
         ),
         TaskSpec(
             "sort_dist",
@@ -102,6 +123,7 @@ TASKS: dict[str, TaskSpec] = {
             193,
             500,
             goal="its bin-2 compartment",
+            family="sort",
         ),
     )
 }
@@ -156,7 +178,7 @@ class TaskEnv:
     def reset(self, seed: int) -> Episode:
         """Start the episode for ``seed``: draw the slots, set up the objects, lay out the scene."""
         rng = np.random.default_rng(seed)
-        episode = _SAMPLERS[self.spec.name](self, rng, seed)
+        episode = _SAMPLERS[self.spec.family](self, rng, seed)
         self.env.episode_rng = rng
         # robosuite draws its own variation (PickPlace's arm start-pose jitter) from env.rng,
         # which it seeds once per process; a child of the episode's generator ties that to
@@ -164,7 +186,7 @@ class TaskEnv:
         self.env.rng = rng.spawn(1)[0]
         self.last_obs = self.env.reset()
         # PickPlace objects are placed in the air and drop; let them come to rest.
-        if self.spec.name.startswith("sort"):
+        if self.spec.family == "sort":
             self._settle()
         self.episode = episode
         return episode
@@ -199,7 +221,7 @@ class TaskEnv:
         """The collision box of the object the instruction names, where it is now."""
         name = self._episode().object_names[0]
         data, model = self.env.sim.data, self.env.sim.model
-        if self.spec.name.startswith("sort"):
+        if self.spec.family == "sort":
             obj = self.env.objects[SORT_OBJECTS.index(name)]
             geom = model.geom_name2id(obj.contact_geoms[0])
             rotation = np.array(data.geom_xmat[geom]).reshape(3, 3)
@@ -216,7 +238,7 @@ class TaskEnv:
     def named_object_held(self) -> bool:
         """Both finger pads touch the object the instruction names (robosuite's grasp test)."""
         name = self._episode().object_names[0]
-        if self.spec.name.startswith("sort"):
+        if self.spec.family == "sort":
             obj = self.env.objects[SORT_OBJECTS.index(name)]
         else:
             obj = self.env.cubes[self._episode().extra["cube_of"][name]]
@@ -229,14 +251,14 @@ class TaskEnv:
         return [self._root_body(name) for name in self.episode.object_names]
 
     def _point(self, name: str) -> np.ndarray:
-        if self.spec.name.startswith("sort"):
+        if self.spec.family == "sort":
             if name == "bin":
                 return self.env.target_bin_pos()
             return self.env.object_pos(SORT_OBJECTS.index(name))
         return self.env.cube_pos(self._episode().extra["cube_of"][name])
 
     def _root_body(self, name: str) -> int | None:
-        if self.spec.name.startswith("sort"):
+        if self.spec.family == "sort":
             if name == "bin":
                 # The compartment point sits on the floor geom of bin 2; that does not hide it.
                 return int(self.env.sim.model.body_name2id("bin2"))
@@ -287,14 +309,14 @@ def build_env_kwargs(
 
 def env_class_name(task: str) -> str:
     """The robosuite env class behind ``task`` (registered by importing automa_robot.envs)."""
-    return "SortBins" if task.startswith("sort") else "CubeTable"
+    return "SortBins" if task_spec(task).family == "sort" else "CubeTable"
 
 
 def _make_env(task: str, kwargs: dict[str, Any]) -> Any:
     from automa_robot.envs.cubes import CubeTable
     from automa_robot.envs.sort import SortBins
 
-    cls = SortBins if task.startswith("sort") else CubeTable
+    cls = SortBins if task_spec(task).family == "sort" else CubeTable
     return cls(**kwargs)
 
 
@@ -312,17 +334,14 @@ _TASK_KWARGS: dict[str, dict[str, Any]] = {
 }
 
 
-# lift and stack keep robosuite's fixed colours (a red cube; red on green), which the
-# growth chain lift -> stack -> stack_dist reuses; stack_dist draws them per episode.
-FIXED_COLOURS = {"lift": ("red",), "stack": ("red", "green")}
-
-
 def _sample_cubes(task_env: TaskEnv, rng: np.random.Generator, seed: int) -> Episode:
     """Colours for each cube; cube 0 is the one to move, cube 1 the one to stack on."""
     n_cubes = len(task_env.env.half_sizes)
     name = task_env.spec.name
-    if name in FIXED_COLOURS:
-        colours = list(FIXED_COLOURS[name])
+    # lift and stack keep robosuite's fixed colours (a red cube; red on green), which the
+    # growth chain lift -> stack -> stack_dist reuses; stack_dist draws them per episode.
+    if task_env.spec.fixed_objects:
+        colours = list(task_env.spec.fixed_objects)
     else:
         colours = [str(c) for c in rng.choice(TARGET_COLOURS, size=2, replace=False)]
         rest = [c for c in PALETTE if c not in colours]
@@ -342,16 +361,12 @@ def _sample_cubes(task_env: TaskEnv, rng: np.random.Generator, seed: int) -> Epi
     )
 
 
-# Sort tasks whose named object is the same on every reset.
-FIXED_SORT_OBJECT = {"sort_can": "can"}
-
-
 def _sample_sort(task_env: TaskEnv, rng: np.random.Generator, seed: int) -> Episode:
     """The named object; with distractors the other three stay on the table."""
     target = int(rng.integers(len(SORT_OBJECTS)))
     # The draw is made either way, so a fixed-object task keeps sort's later draws for a seed.
-    if task_env.spec.name in FIXED_SORT_OBJECT:
-        target = SORT_OBJECTS.index(FIXED_SORT_OBJECT[task_env.spec.name])
+    if task_env.spec.fixed_objects:
+        target = SORT_OBJECTS.index(task_env.spec.fixed_objects[0])
     task_env.env.target_index = target
     slots = {"object": SORT_OBJECTS[target]}
     # Three distractors are the other three PickPlace objects, always all on the table.
@@ -369,10 +384,6 @@ def _sample_sort(task_env: TaskEnv, rng: np.random.Generator, seed: int) -> Epis
 
 
 _SAMPLERS: dict[str, Callable[[TaskEnv, np.random.Generator, int], Episode]] = {
-    "lift": _sample_cubes,
-    "stack": _sample_cubes,
-    "stack_dist": _sample_cubes,
+    "cubes": _sample_cubes,
     "sort": _sample_sort,
-    "sort_can": _sample_sort,
-    "sort_dist": _sample_sort,
 }

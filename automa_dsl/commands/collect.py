@@ -8,8 +8,6 @@ from pathlib import Path
 
 from automa_dsl.cli import CommandError
 
-TASK_NAMES = ("lift", "stack", "stack_dist", "sort", "sort_can", "sort_dist")
-
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``collect`` sub-command."""
@@ -19,7 +17,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Run the scripted expert until the dataset holds --demos successful demos. "
         "Interrupted runs lose no finished demo; re-run the same command to continue.",
     )
-    parser.add_argument("task", help=f"one of: {', '.join(TASK_NAMES)}")
+    parser.add_argument("task", help="the robot task (`automa tasks` lists them)")
     parser.add_argument("--demos", type=int, required=True, help="demos the file should hold")
     parser.add_argument("--out", type=Path, help="dataset path (default data/TASK.hdf5)")
     parser.add_argument("--robot", default="Panda", help="robosuite arm (default Panda)")
@@ -92,8 +90,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Collect demos as asked; one-line errors for bad input."""
-    if args.task not in TASK_NAMES:
-        raise CommandError(f"unknown task {args.task!r}; run `automa tasks` to list them")
+    from automa_robot.tasks import TASKS
+
+    if args.task not in TASKS:
+        raise CommandError(
+            f"unknown task {args.task!r}; use one of: {', '.join(TASKS)} (`automa tasks`)"
+        )
     if args.demos < 1 or args.workers < 1:
         raise CommandError("--demos and --workers must be at least 1")
     if args.image < 16:

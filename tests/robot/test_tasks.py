@@ -88,3 +88,27 @@ def test_sort_can_places_the_can_alone_and_keeps_sorts_draws_for_a_seed():
     finally:
         fixed.close()
         varied.close()
+
+
+def test_task_family_picks_the_scene_the_experts_and_dagger():
+    from automa_robot.dagger import REACTIVE_TASKS
+    from automa_robot.tasks import env_class_name
+
+    assert set(REACTIVE_TASKS) == {name for name, spec in TASKS.items() if spec.family == "sort"}
+    assert {env_class_name(name) for name in REACTIVE_TASKS} == {"SortBins"}
+    assert {env_class_name(name) for name in TASKS if name not in REACTIVE_TASKS} == {"CubeTable"}
+
+
+def test_task_spec_rejects_an_unknown_family():
+    from automa_robot.tasks import TaskSpec
+
+    with pytest.raises(ValueError, match="family must be one of cubes, sort"):
+        TaskSpec("juggle", "juggle", (), 0, "", 0, 0, 10, family="balls")
+
+
+def test_collect_config_rejects_an_unknown_task(tmp_path):
+    from automa_robot.collect import CollectConfig
+    from automa_robot.dataset import DatasetError
+
+    with pytest.raises(DatasetError, match="unknown task 'juggle'; use one of: lift, stack"):
+        CollectConfig("juggle", tmp_path / "out.hdf5", demos=1)
