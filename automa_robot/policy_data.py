@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Collection
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -453,13 +453,32 @@ def _record(
     )
 
 
-def split_demos(count: int, fraction: float, seed: int) -> tuple[list[int], list[int]]:
-    """(training, validation) demo indices: a seeded shuffle, whole demos on each side."""
+def split_demos(
+    episode_seeds: Sequence[int], fraction: float, split_seed: int
+) -> tuple[list[int], list[int]]:
+    """(training, validation) demo indices, whole demos on each side, chosen by episode seed.
+
+    Each episode seed's keyed hash decides its side, so the split does not depend on the
+    order demos lie in the file, and a dataset grown by more episodes keeps the demos it held
+    out. The share held out is ``fraction`` on average, and at least one demo on each side.
+    """
+    count = len(episode_seeds)
     if count < 2 or fraction <= 0:
         return list(range(count)), []
-    order = np.random.default_rng(seed).permutation(count).tolist()
-    held = min(count - 1, max(1, round(fraction * count)))
-    return sorted(order[held:]), sorted(order[:held])
+    draws = [_split_draw(seed, split_seed) for seed in episode_seeds]
+    held = {i for i, draw in enumerate(draws) if draw < fraction}
+    ranked = sorted(range(count), key=lambda i: (draws[i], i))
+    if not held:
+        held.add(ranked[0])
+    if len(held) == count:
+        held.discard(ranked[-1])
+    return [i for i in range(count) if i not in held], sorted(held)
+
+
+def _split_draw(episode_seed: int, split_seed: int) -> float:
+    """A uniform number in [0, 1) fixed by the two seeds."""
+    digest = hashlib.blake2b(f"{split_seed}:{episode_seed}".encode(), digest_size=8).digest()
+    return int.from_bytes(digest, "big") / 2.0**64
 
 
 def _stats(value: np.ndarray) -> Stats:
@@ -584,7 +603,7 @@ class RobotSource:
         records, self.bindings, self.settings = read_demos(
             self.path, hierarchy, plan, self.labels, max_demos, occluded_points, images=images
         )
-        train_rows, val_rows = split_demos(len(records), val_fraction, split_seed)
+        train_rows, val_rows = split_demos([r.seed for r in records], val_fraction, split_seed)
         self.train_records = [records[i] for i in train_rows]
         self.val_records = [records[i] for i in val_rows]
         self.split_seed = split_seed

@@ -547,18 +547,20 @@ def save_weights(
     )
 
 
-def load_weights(path: Path, model: Any) -> int:
-    """Load weights written by `save_weights` into `model`; return their step."""
+def load_weights(path: Path, model: Any) -> tuple[int, str | None]:
+    """Load weights written by `save_weights` into `model`; return their step and the
+    fingerprint of the training demos they were trained on."""
     from compiler.baselines import is_baseline_file, load_baseline
     from compiler.checkpoint import read_checkpoint
 
     if is_baseline_file(path):
         trained, meta = load_baseline(path)
         model.load_state_dict(trained.state_dict())
-        return int(meta.get("step", 0))
+        return int(meta.get("step", 0)), (meta.get("dataset") or {}).get("fingerprint")
     checkpoint = read_checkpoint(path)
     model.load_state_dict(checkpoint.tensors, strict=True)
-    return checkpoint.meta.step
+    dataset = checkpoint.meta.dataset
+    return checkpoint.meta.step, dataset.fingerprint if dataset else None
 
 
 def train_policy(
@@ -631,7 +633,14 @@ def train_policy(
     best: dict[str, Any] = {"metric": "action_l1", "value": None, "step": None}
     start = 0
     if resume:
-        start = load_weights(out / "latest.ckpt", model)
+        start, trained_on = load_weights(out / "latest.ckpt", model)
+        if trained_on is not None and trained_on != info.fingerprint:
+            # Exact resume replays the data order, which is only the same on the same demos.
+            raise ConfigError(
+                f"cannot resume: the training demos of `{dataset}` are not the ones `{out}` "
+                "started on (the dataset or its split changed); resume on the dataset as it "
+                "was, or start a new run"
+            )
         tensors, meta = load_state(_state_path(out, start))
         if meta.get("config_sha256") != config_digest(config):
             raise ConfigError(f"cannot resume: the state in `{out}` is for another config")

@@ -132,6 +132,24 @@ def test_resume_errors(
     assert "already holds a run" in _one_line(capsys, "train")
 
 
+def test_resume_refuses_other_demos(
+    lift_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    import h5py
+
+    data = tmp_path / "lift.hdf5"
+    shutil.copy(lift_data, data)
+    out = tmp_path / "run"
+    assert train_lift(data, out, "--steps", "2", "--batch-size", "2") == 0
+    before = (out / "latest.ckpt").read_bytes()
+    with h5py.File(data, "r+") as handle:
+        for demo in handle["data"].values():
+            demo["actions"][0] = demo["actions"][0] + 0.5
+    assert automa("train", str(LIFT), "--data", str(data), "--out", str(out), "--resume") == 2
+    assert "not the ones" in _one_line(capsys, "train")
+    assert (out / "latest.ckpt").read_bytes() == before  # the run is left as it was
+
+
 def test_bad_config(tmp_path: Path, lift_data: Path, capsys: pytest.CaptureFixture) -> None:
     config = tmp_path / "run.toml"
 
