@@ -89,13 +89,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Collect demos as asked; one-line errors for bad input."""
-    from automa_robot.tasks import TASKS
-
-    if args.task not in TASKS:
-        raise CommandError(
-            f"unknown task {args.task!r}; use one of: {', '.join(TASKS)} (`automa tasks`)"
-        )
+    """Collect demos as asked; one-line errors for bad input (CollectConfig checks the task)."""
     if args.demos < 1 or args.workers < 1:
         raise CommandError("--demos and --workers must be at least 1")
     if args.image < 16:
