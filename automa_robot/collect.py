@@ -66,6 +66,7 @@ class CollectConfig:
     mistakes: float = 0.0  # share of episodes whose first placement or grasp misses on purpose
     grasp_turn: str = "mesh"  # Sort's expert's rule for the yaw it grasps at (GRASP_TURNS)
     turn_mistakes: float = 0.0  # share of Sort episodes whose first approach turns short
+    turn_first: bool = False  # Sort's expert turns to its grasp yaw in place before moving
     # A checkpoint that drives every episode while the state-reactive expert labels it
     # (DAgger); every episode is kept, failed ones most of all.
     dagger: Path | None = None
@@ -119,6 +120,21 @@ class CollectConfig:
             raise DatasetError(
                 "--turn-mistakes sets the scripted expert's first approach; with --dagger the "
                 "policy drives; leave it out"
+            )
+        if self.turn_first and task_spec(self.task).family != "sort":
+            raise DatasetError(
+                f"--turn-first applies to the sort tasks, whose grasps turn the hand; "
+                f"{self.task!r} grasps cubes; leave it out"
+            )
+        if self.turn_first and self.turn_mistakes:
+            raise DatasetError(
+                "--turn-first turns in place before the approach, so no approach turns short; "
+                "leave out --turn-mistakes or --turn-first"
+            )
+        if self.turn_first and self.dagger is not None:
+            raise DatasetError(
+                "--turn-first sets the scripted expert's order; with --dagger the policy drives "
+                "and the state-reactive expert labels; leave it out"
             )
         if self.grasp_turn != "mesh" and self.dagger is not None:
             raise DatasetError(
@@ -196,6 +212,7 @@ def dataset_meta(config: CollectConfig) -> DatasetMeta:
         config.mistakes,
         config.grasp_turn,
         config.turn_mistakes,
+        config.turn_first,
     )
 
 
@@ -246,6 +263,7 @@ def _run_attempt(episode: int) -> Attempt:
             config.mistakes,
             config.grasp_turn,
             config.turn_mistakes,
+            config.turn_first,
         )
     demo.episode.extra["episode"] = episode
     kept = demo.success or config.dagger is not None
@@ -282,7 +300,7 @@ def _check_compatible(out: Path, meta: DatasetMeta, dagger: bool = False) -> Dat
     if not dagger:
         # DAgger episodes are added to the demos the policy learnt from, however those
         # were collected; the file's settings keep describing its expert demos.
-        names += ["action_noise", "mistakes", "grasp_turn", "turn_mistakes"]
+        names += ["action_noise", "mistakes", "grasp_turn", "turn_mistakes", "turn_first"]
     for name in names:
         if getattr(have, name) != getattr(meta, name):
             raise DatasetError(

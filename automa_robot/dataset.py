@@ -54,6 +54,7 @@ class DatasetMeta:
     mistakes: float = 0.0  # share of episodes with a deliberate miss (``labels/imitate``)
     grasp_turn: str = "mesh"  # Sort's expert's rule for the yaw it grasps at
     turn_mistakes: float = 0.0  # share of Sort episodes whose first approach turns short
+    turn_first: bool = False  # Sort's expert turned to its grasp yaw in place before moving
 
     def as_attrs(self) -> dict[str, Any]:
         """The ``data`` group's attributes for this meta."""
@@ -69,6 +70,7 @@ class DatasetMeta:
             "mistakes": self.mistakes,
             "grasp_turn": self.grasp_turn,
             "turn_mistakes": self.turn_mistakes,
+            "turn_first": self.turn_first,
         }
 
 
@@ -164,6 +166,7 @@ def read_meta(handle: Any) -> DatasetMeta:
         mistakes=float(attrs.get("mistakes", 0.0)),
         grasp_turn=str(attrs.get("grasp_turn", "mesh")),
         turn_mistakes=float(attrs.get("turn_mistakes", 0.0)),
+        turn_first=bool(attrs.get("turn_first", False)),
     )
 
 
@@ -278,6 +281,7 @@ def _summarise(path: Path) -> dict[str, Any]:
             "mistakes": meta.mistakes,
             "grasp_turn": meta.grasp_turn,
             "turn_mistakes": meta.turn_mistakes,
+            "turn_first": meta.turn_first,
             "env_name": meta.env_args.get("env_name"),
             "demos": len(names),
             "total_steps": int(data.attrs.get("total", sum(lengths))),

@@ -178,6 +178,7 @@ def run_episode(
     mistakes: float = 0.0,
     grasp_turn: str = "mesh",
     turn_mistakes: float = 0.0,
+    turn_first: bool = False,
 ) -> Demo:
     """Reset to ``seed``, run the expert to its end or the step limit, and record everything.
 
@@ -188,12 +189,13 @@ def run_episode(
     then recovers; ``labels/imitate`` is 0 on the steps of the miss, which training leaves
     out. ``grasp_turn`` is Sort's rule for the yaw it grasps at (experts.GRASP_TURNS). With
     ``turn_mistakes`` (a probability) Sort's first approach turns the hand short and turns the
-    rest above the object; the short approach is left out as a miss is.
+    rest above the object; the short approach is left out as a miss is. With ``turn_first``
+    Sort's expert turns to its grasp yaw in place before it moves over the object.
     """
     episode = task_env.reset(seed)
     recorder = EpisodeRecorder(task_env)
     short_turn = draw_short_turn(seed, turn_mistakes)
-    expert = make_expert(task_env, draw_miss(seed, mistakes), grasp_turn, short_turn)
+    expert = make_expert(task_env, draw_miss(seed, mistakes), grasp_turn, short_turn, turn_first)
     noise = ActionNoise(action_noise, seed) if action_noise > 0 else None
     obs = task_env.last_obs
     for step, action in enumerate(expert.actions()):

@@ -263,6 +263,7 @@ class SortExpert(WaypointExpert):
         misgrasp: np.ndarray | None = None,
         grasp_turn: str = "mesh",
         short_turn: float | None = None,
+        turn_first: bool = False,
     ) -> None:
         super().__init__(task_env)
         if grasp_turn not in GRASP_TURNS:
@@ -270,11 +271,17 @@ class SortExpert(WaypointExpert):
             raise ValueError(f"grasp turn must be one of {choices}, got {grasp_turn!r}")
         if short_turn is not None and not 0.0 <= short_turn < 1.0:
             raise ValueError(f"a short turn is a share of the turn in [0, 1), got {short_turn}")
+        if turn_first and short_turn is not None:
+            raise ValueError("a turn made first, in place, cannot also fall short on the approach")
         # The (x, y) offset in metres beside the object of a deliberately missed first grasp.
         self.misgrasp = misgrasp
         self.grasp_turn = grasp_turn
         # The share of its turn the hand makes on a deliberately short first approach.
         self.short_turn = short_turn
+        # Turn to the grasp yaw in place before moving over the object, while the camera
+        # still sees the object whole; otherwise the hand turns on its way, and the last of
+        # a large turn happens above the object, which the hand then hides.
+        self.turn_first = turn_first
         self.target = self.env.target_index
         self.name = SORT_OBJECTS[self.target]
         self.obj = self.env.objects[self.target]
@@ -346,6 +353,8 @@ class SortExpert(WaypointExpert):
                 self.imitate = True
                 yield from self.turn(self.eef_pos(), yaw)
                 short_yaw = None
+            if self.turn_first:
+                yield from self.turn(self.eef_pos(), yaw)
             yield from self.move(above, yaw, tol=0.015)
             # The hand comes to rest on a tall object's top (the milk carton's, the cereal
             # box's) short of grip_z. Closing as it stops, not when the move times out some
@@ -363,6 +372,8 @@ class SortExpert(WaypointExpert):
 
     def plan(self) -> Iterator[Action]:
         short_yaw = self.short_yaw()
+        if self.turn_first:
+            yield from self.turn(self.eef_pos(), self.grasp_yaw())
         if self.misgrasp is not None:
             pos = self.env.object_pos(self.target)
             top = pos[2] + self.extents[2]
@@ -387,16 +398,18 @@ def make_expert(
     miss: np.ndarray | None = None,
     grasp_turn: str = "mesh",
     short_turn: float | None = None,
+    turn_first: bool = False,
 ) -> WaypointExpert:
     """The scripted expert for ``task_env``'s task, set up for its current episode.
 
     ``miss`` is the (x, y) offset of a deliberate first miss: Stack's expert lets the cube go
     that far beside the bottom one, and Lift's and Sort's go down that far beside the object.
     ``grasp_turn`` is Sort's rule for the yaw it grasps at (GRASP_TURNS); ``short_turn`` the
-    share of its turn Sort's first approach makes on purpose (SortExpert.pick).
+    share of its turn Sort's first approach makes on purpose (SortExpert.pick); with
+    ``turn_first`` Sort's expert turns to its grasp yaw in place before it moves.
     """
     if task_env.spec.family == "sort":
-        return SortExpert(task_env, miss, grasp_turn, short_turn)
-    if short_turn is not None:
-        raise ValueError("a short turn applies to the sort tasks, whose grasps turn the hand")
+        return SortExpert(task_env, miss, grasp_turn, short_turn, turn_first)
+    if short_turn is not None or turn_first:
+        raise ValueError("a short turn or a turn first applies to the sort tasks, which turn")
     return CubeExpert(task_env, miss)

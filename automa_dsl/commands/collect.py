@@ -68,6 +68,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "training learns the turn in place, not the short approach (default 0)",
     )
     parser.add_argument(
+        "--turn-first",
+        action="store_true",
+        help="sort tasks: the expert turns the hand to its grasp yaw in place, where it "
+        "starts, before it moves over the object; by default it turns on the way, and the "
+        "last of a large turn happens above the object, which the hand then hides",
+    )
+    parser.add_argument(
         "--dagger",
         type=Path,
         metavar="CKPT",
@@ -119,6 +126,7 @@ def run(args: argparse.Namespace) -> int:
             mistakes=args.mistakes,
             grasp_turn=args.grasp_turn,
             turn_mistakes=args.turn_mistakes,
+            turn_first=args.turn_first,
             dagger=args.dagger,
             expert_share=args.expert_share,
         )

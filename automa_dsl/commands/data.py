@@ -85,6 +85,8 @@ def run_info(args: argparse.Namespace) -> int:
             "first comes above the object turned short, then turns the rest; training skips "
             "the short approach (`labels/imitate`)"
         )
+    if summary.get("turn_first"):
+        print("  expert turns first: to its grasp yaw in place, before it moves over the object")
     if summary["grasp_turn"] != "mesh":
         print(
             f"  expert grasp turn {summary['grasp_turn']!r}: it turns the hand only as far as "
