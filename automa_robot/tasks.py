@@ -16,7 +16,11 @@ DEFAULT_ROBOT = "Panda"
 DEFAULT_CAMERA = "agentview"
 SORT_OBJECTS = ("milk", "bread", "cereal", "can")
 # "cubes": robosuite-style cubes on a table (Lift, Stack); "sort": PickPlace's objects and bins.
-TASK_FAMILIES = ("cubes", "sort")
+# Each family's scene is one robosuite env class, registered by importing automa_robot.envs.
+FAMILY_ENV_CLASSES = {"cubes": "CubeTable", "sort": "SortBins"}
+TASK_FAMILIES = tuple(FAMILY_ENV_CLASSES)
+# What a family's instructions may name: a cube by its colour, or a PickPlace object.
+FAMILY_OBJECTS: dict[str, tuple[str, ...]] = {"cubes": tuple(PALETTE), "sort": SORT_OBJECTS}
 
 
 @dataclass(frozen=True)
@@ -36,12 +40,26 @@ class TaskSpec:
     family: str = field(kw_only=True)
     # The objects every reset names, in slot order; empty where each reset draws them.
     fixed_objects: tuple[str, ...] = field(default=(), kw_only=True)
+    # Keyword arguments of the family's env class that set this task's scene.
+    scene: dict[str, Any] = field(default_factory=dict, kw_only=True, hash=False)
 
     def __post_init__(self) -> None:
         if self.family not in TASK_FAMILIES:
             raise ValueError(
                 f"task {self.name!r}: family must be one of {', '.join(TASK_FAMILIES)}, "
                 f"got {self.family!r}"
+            )
+        if self.fixed_objects and len(self.fixed_objects) != len(self.slots):
+            raise ValueError(
+                f"task {self.name!r}: fixed objects fill the slots {', '.join(self.slots)} "
+                f"one each; got {len(self.fixed_objects)} ({', '.join(self.fixed_objects)})"
+            )
+        known = FAMILY_OBJECTS[self.family]
+        unknown = [name for name in self.fixed_objects if name not in known]
+        if unknown:
+            raise ValueError(
+                f"task {self.name!r}: fixed object {unknown[0]!r} is not one the {self.family} "
+                f"family has; use one of: {', '.join(known)}"
             )
 
 
@@ -59,6 +77,7 @@ TASKS: dict[str, TaskSpec] = {
             200,
             family="cubes",
             fixed_objects=("red",),
+            scene={"half_sizes": (0.02,), "success_mode": "lift", "placement_range": 0.08},
         ),
         TaskSpec(
             "stack",
@@ -73,6 +92,11 @@ TASKS: dict[str, TaskSpec] = {
             goal="the bottom cube",
             family="cubes",
             fixed_objects=("red", "green"),
+            scene={
+                "half_sizes": (0.02, 0.025),
+                "success_mode": "stack",
+                "placement_range": 0.08,
+            },
         ),
         TaskSpec(
             "stack_dist",
@@ -85,6 +109,11 @@ TASKS: dict[str, TaskSpec] = {
             300,
             goal="the bottom cube",
             family="cubes",
+            scene={
+                "half_sizes": (0.02, 0.025, 0.02, 0.02, 0.02),
+                "success_mode": "stack",
+                "placement_range": 0.15,
+            },
         ),
         TaskSpec(
             "sort",
@@ -98,6 +127,7 @@ TASKS: dict[str, TaskSpec] = {
             500,
             goal="its bin-2 compartment",
             family="sort",
+            scene={"distractors": False},
         ),
         TaskSpec(
             "sort_can",
@@ -112,6 +142,7 @@ TASKS: dict[str, TaskSpec] = {
             goal="its bin-2 compartment",
             family="sort",
             fixed_objects=("can",),
+            scene={"distractors": False},
         ),
         TaskSpec(
             "sort_dist",
@@ -124,6 +155,7 @@ TASKS: dict[str, TaskSpec] = {
             500,
             goal="its bin-2 compartment",
             family="sort",
+            scene={"distractors": True},
         ),
     )
 }
@@ -303,35 +335,21 @@ def build_env_kwargs(
         # A hard reset rebuilds the model and the GL context (about 1.5 s) and drops the
         # fast render settings; per-episode variation is set on the live model instead.
         "hard_reset": not fast_render,
-        **_TASK_KWARGS[task],
+        **task_spec(task).scene,
     }
 
 
 def env_class_name(task: str) -> str:
     """The robosuite env class behind ``task`` (registered by importing automa_robot.envs)."""
-    return "SortBins" if task_spec(task).family == "sort" else "CubeTable"
+    return FAMILY_ENV_CLASSES[task_spec(task).family]
 
 
 def _make_env(task: str, kwargs: dict[str, Any]) -> Any:
     from automa_robot.envs.cubes import CubeTable
     from automa_robot.envs.sort import SortBins
 
-    cls = SortBins if task_spec(task).family == "sort" else CubeTable
-    return cls(**kwargs)
-
-
-_TASK_KWARGS: dict[str, dict[str, Any]] = {
-    "lift": {"half_sizes": (0.02,), "success_mode": "lift", "placement_range": 0.08},
-    "stack": {"half_sizes": (0.02, 0.025), "success_mode": "stack", "placement_range": 0.08},
-    "stack_dist": {
-        "half_sizes": (0.02, 0.025, 0.02, 0.02, 0.02),
-        "success_mode": "stack",
-        "placement_range": 0.15,
-    },
-    "sort": {"distractors": False},
-    "sort_can": {"distractors": False},
-    "sort_dist": {"distractors": True},
-}
+    classes = {cls.__name__: cls for cls in (CubeTable, SortBins)}
+    return classes[env_class_name(task)](**kwargs)
 
 
 def _sample_cubes(task_env: TaskEnv, rng: np.random.Generator, seed: int) -> Episode:

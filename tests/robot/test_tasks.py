@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 
 import h5py
@@ -104,6 +105,52 @@ def test_task_spec_rejects_an_unknown_family():
 
     with pytest.raises(ValueError, match="family must be one of cubes, sort"):
         TaskSpec("juggle", "juggle", (), 0, "", 0, 0, 10, family="balls")
+
+
+def test_task_spec_checks_its_fixed_objects_against_its_family_and_slots():
+    from automa_robot.tasks import FAMILY_OBJECTS, TaskSpec
+
+    with pytest.raises(ValueError, match="fixed object 'banana' is not one the sort family"):
+        TaskSpec(
+            "sort_x",
+            "put the {object} in its bin",
+            ("object",),
+            0,
+            "",
+            0,
+            0,
+            10,
+            family="sort",
+            fixed_objects=("banana",),
+        )
+    with pytest.raises(ValueError, match="fill the slots top, bottom one each; got 1"):
+        TaskSpec(
+            "stack_x",
+            "stack",
+            ("top", "bottom"),
+            0,
+            "",
+            0,
+            0,
+            10,
+            family="cubes",
+            fixed_objects=("red",),
+        )
+    for spec in TASKS.values():
+        assert set(spec.fixed_objects) <= set(FAMILY_OBJECTS[spec.family]), spec.name
+
+
+def test_each_task_sets_its_scene_on_its_family_env_class():
+    from automa_robot.envs.cubes import CubeTable
+    from automa_robot.envs.sort import SortBins
+    from automa_robot.tasks import build_env_kwargs, env_class_name
+
+    classes = {"CubeTable": CubeTable, "SortBins": SortBins}
+    for name, spec in TASKS.items():
+        kwargs = build_env_kwargs(name, "Panda", 32)
+        assert spec.scene and spec.scene.items() <= kwargs.items(), name
+        parameters = inspect.signature(classes[env_class_name(name)].__init__).parameters
+        assert set(spec.scene) <= set(parameters), name
 
 
 def test_collect_config_rejects_an_unknown_task(tmp_path):
