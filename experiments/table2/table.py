@@ -55,6 +55,8 @@ DEMO_SUFFIXES = (
     "-600demos-mistakes50-stopclose-needed",
     "-900demos-mistakes50-stopclose-needed",
     "-300demos-mistakes50-stopclose-needed-turnshort",
+    "-300demos-mistakes50-stopclose-needed-turnfirst",
+    "-600demos-mistakes50-stopclose-needed-turnfirst",
     "-600demos-mistakes50",
     "-900demos-mistakes50",
 )
@@ -102,6 +104,12 @@ EXPERTS = {
     ),
     "-300demos-mistakes50-stopclose-needed-turnshort": (
         f"{STOP_CLOSE}, --grasp-turn needed, --turn-mistakes 0.5"
+    ),
+    "-300demos-mistakes50-stopclose-needed-turnfirst": (
+        f"{STOP_CLOSE}, --grasp-turn needed, --turn-first"
+    ),
+    "-600demos-mistakes50-stopclose-needed-turnfirst": (
+        f"{STOP_CLOSE}, --grasp-turn needed, --turn-first, the 300-demo set's scenes and 300 more"
     ),
 }
 # Image size of a collection, where it is not 128 px.
@@ -188,6 +196,15 @@ VARIANTS = {
     "-6k-chunk10-offset": (
         "6,000 steps, action chunks of 10, + Offset, the object from the hand in 3-D "
         "(*_chunk10_offset.hier, labels from target_offset.py)"
+    ),
+    "-6k-chunk10-offset-yaw": (
+        "6,000 steps, action chunks of 10, + Offset and Yaw, how the object lies "
+        "(*_chunk10_offset_yaw.hier, labels from target_offset.py and grasp_state.py)"
+    ),
+    "-6k-chunk10-offset-yaw-seed1": (
+        "6,000 steps, action chunks of 10, + Offset and Yaw, how the object lies "
+        "(*_chunk10_offset_yaw.hier, labels from target_offset.py and grasp_state.py), "
+        "training seed 1"
     ),
     "-6k-chunk10-offset-seed1": (
         "6,000 steps, action chunks of 10, + Offset, the object from the hand in 3-D "
