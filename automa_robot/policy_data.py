@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from automa_dsl.model import DetectLabel, FieldLabel, Hierarchy, SlotLabel
+from automa_dsl.model import CategoryType, DetectLabel, FieldLabel, Hierarchy, SlotLabel
 from automa_robot.chunks import action_chunks
 from automa_robot.image_store import IN_MEMORY, ImageStore, ImageStoreError
 from automa_robot.memory import returning_freed_memory
@@ -581,6 +581,33 @@ def _fingerprint(records: list[DemoRecord]) -> str:
     return digest.hexdigest()
 
 
+def one_class_warnings(hierarchy: Hierarchy, records: list[DemoRecord]) -> list[str]:
+    """A warning for every category module of several classes whose training labels are
+    all one of them (Sort's four-object hierarchy on can-only demos, say)."""
+    warnings = []
+    for module in hierarchy.modules:
+        if not isinstance(module.type, CategoryType) or not records:
+            continue
+        classes = module.type.classes
+        if isinstance(module.label, SlotLabel):
+            seen = {str(r.slots.get(module.label.slot)) for r in records}
+        elif isinstance(module.label, FieldLabel) and module.label.key in records[0].fields:
+            key = module.label.key
+            indices = np.unique(np.concatenate([r.fields[key].ravel() for r in records]))
+            seen = {classes[int(i)] if 0 <= int(i) < len(classes) else str(i) for i in indices}
+        else:
+            continue
+        if len(classes) > 1 and len(seen) == 1:
+            only = next(iter(seen))
+            warnings.append(
+                f"module {module.name}: every training label is {only!r} of its "
+                f"{len(classes)} classes ({', '.join(classes)}), so it cannot learn to tell "
+                "them apart here; add demos of the others, or fine-tune it later on data "
+                "that has them"
+            )
+    return warnings
+
+
 class RobotSource:
     """A robot dataset as a data source: training and validation demos, stats, metrics."""
 
@@ -611,6 +638,7 @@ class RobotSource:
         self.all_seeds = sorted(r.seed for r in records)
         self.stats = self._stats()
         self._fingerprint = _fingerprint(self.train_records)  # before the images move out
+        self.warnings = one_class_warnings(hierarchy, self.train_records)
         self._train = records_to_samples(self.train_records, plan, self.stats)
         self._val = records_to_samples(self.val_records, plan, self.stats)
 

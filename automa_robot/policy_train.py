@@ -478,6 +478,8 @@ class PolicyRun:
     val_samples: int
     world: int = 1
     steps_per_second: float = 0.0
+    # What the data means for the run that is worth a look (a category trained on one class).
+    warnings: list[str] = field(default_factory=list)
 
 
 def _terms(scalars: dict[str, float]) -> dict[str, str]:
@@ -616,6 +618,10 @@ def train_policy(
         occluded_points=run_config.data.occluded_points,
         images=run_config.data.images,
     )
+    if world.main:
+        # Before the progress bar: a run this says something about may not be worth waiting for.
+        for warning in source.warnings:
+            print(f"automa train: warning: {warning}", file=sys.stderr)
     info = source.info()
     train_demos, val_demos = source.training(), source.held_out()
     image_bc = run_config.baseline == "image-bc"
@@ -760,6 +766,7 @@ def train_policy(
         val_samples=len(source._val),
         world=world.size,
         steps_per_second=(step - start) / seconds if seconds > 0 else 0.0,
+        warnings=list(source.warnings),
     )
     if world.main:
         summary = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(result).items()}

@@ -155,6 +155,7 @@ def run_robot(args: argparse.Namespace, hierarchy: Hierarchy) -> int:
         "best": str(result.best_path) if result.best_path else None,
         "best_step": result.best.get("step"),
         "metrics": result.metrics,
+        "warnings": result.warnings,
     }
     if args.json:
         print(json.dumps(summary, indent=2))
