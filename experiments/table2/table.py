@@ -201,11 +201,6 @@ VARIANTS = {
         "6,000 steps, action chunks of 10, + Offset and Yaw, how the object lies "
         "(*_chunk10_offset_yaw.hier, labels from target_offset.py and grasp_state.py)"
     ),
-    "-6k-chunk10-offset-yaw-seed1": (
-        "6,000 steps, action chunks of 10, + Offset and Yaw, how the object lies "
-        "(*_chunk10_offset_yaw.hier, labels from target_offset.py and grasp_state.py), "
-        "training seed 1"
-    ),
     "-6k-chunk10-offset-seed1": (
         "6,000 steps, action chunks of 10, + Offset, the object from the hand in 3-D "
         "(*_chunk10_offset.hier, labels from target_offset.py), training seed 1"
