@@ -279,8 +279,8 @@ class SortExpert(WaypointExpert):
         # The share of its turn the hand makes on a deliberately short first approach.
         self.short_turn = short_turn
         # Turn to the grasp yaw in place before moving over the object, while the camera
-        # still sees the object whole; otherwise the hand turns on its way, and the last of
-        # a large turn happens above the object, which the hand then hides.
+        # sees the object whole; otherwise the hand turns while it moves off, and a policy
+        # that turns too little there moves on with its turn unfinished.
         self.turn_first = turn_first
         self.target = self.env.target_index
         self.name = SORT_OBJECTS[self.target]

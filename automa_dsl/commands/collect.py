@@ -71,8 +71,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--turn-first",
         action="store_true",
         help="sort tasks: the expert turns the hand to its grasp yaw in place, where it "
-        "starts, before it moves over the object; by default it turns on the way, and the "
-        "last of a large turn happens above the object, which the hand then hides",
+        "starts, before it moves over the object; by default it turns while it moves off",
     )
     parser.add_argument(
         "--dagger",

@@ -68,9 +68,7 @@ def test_a_turn_first_is_refused_where_it_does_not_apply(tmp_path: Path, sort_en
     with pytest.raises(DatasetError, match="leave out --turn-mistakes or --turn-first"):
         CollectConfig(task="sort", out=out, demos=1, turn_first=True, turn_mistakes=0.5)
     with pytest.raises(DatasetError, match="with --dagger the policy drives"):
-        CollectConfig(
-            task="sort", out=out, demos=1, turn_first=True, dagger=tmp_path / "policy.pt"
-        )
+        CollectConfig(task="sort", out=out, demos=1, turn_first=True, dagger=tmp_path / "policy.pt")
     result = run("collect", "lift", "--demos", "1", "--out", str(out), "--turn-first")
     assert_one_line_error(result, "--turn-first applies to the sort tasks")
     assert not out.exists()
