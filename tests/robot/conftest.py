@@ -17,6 +17,16 @@ DEMOS_PER_TASK = 2
 IMAGE = 64
 
 
+@pytest.fixture(scope="module")
+def sort_env():
+    """One small Sort env for a test module's experts and episodes."""
+    from automa_robot.tasks import TaskEnv
+
+    task_env = TaskEnv("sort", image_size=32)
+    yield task_env
+    task_env.close()
+
+
 @pytest.fixture(scope="session")
 def datasets(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """One 64-px dataset of DEMOS_PER_TASK expert demos per task."""

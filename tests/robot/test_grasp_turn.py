@@ -14,15 +14,7 @@ from automa_robot.collect import CollectConfig, collect
 from automa_robot.dataset import DatasetError
 from automa_robot.episode import run_episode
 from automa_robot.experts import SortExpert, wrap_half
-from automa_robot.tasks import TaskEnv
 from tests.robot.test_cli_errors import AUTOMA, assert_one_line_error, run
-
-
-@pytest.fixture(scope="module")
-def sort_env():
-    task_env = TaskEnv("sort", image_size=32)
-    yield task_env
-    task_env.close()
 
 
 @pytest.mark.parametrize(("seed", "name", "most"), [(0, "can", 0.0), (11, "milk", np.pi / 4)])

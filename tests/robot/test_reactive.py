@@ -13,13 +13,6 @@ from automa_robot.reactive import ReactiveSortExpert
 from automa_robot.tasks import TaskEnv
 
 
-@pytest.fixture(scope="module")
-def sort_env():
-    task_env = TaskEnv("sort", image_size=32)
-    yield task_env
-    task_env.close()
-
-
 def drive(task_env: TaskEnv, expert: ReactiveSortExpert) -> bool:
     """Step the expert's own actions until success or the step limit."""
     for step, action in enumerate(expert.actions()):

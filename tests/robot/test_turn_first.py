@@ -20,13 +20,6 @@ from tests.robot.test_turn_mistakes import closing_yaw
 LARGE_TURN_SEED = 138  # a cereal box that needs a turn of some 58 degrees from home
 
 
-@pytest.fixture(scope="module")
-def sort_env():
-    task_env = TaskEnv("sort", image_size=32)
-    yield task_env
-    task_env.close()
-
-
 def travel_when_turned(demo, grasp_yaw: float) -> float:
     """How far (metres, horizontally) the hand has come from its start when it first holds
     the grasp yaw within 4 degrees."""

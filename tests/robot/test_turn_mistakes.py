@@ -20,13 +20,6 @@ from tests.robot.test_cli_errors import assert_one_line_error, run
 CEREAL_SEED = 103  # a cereal box that needs a turn of some 23 degrees from home
 
 
-@pytest.fixture(scope="module")
-def sort_env():
-    task_env = TaskEnv("sort", image_size=32)
-    yield task_env
-    task_env.close()
-
-
 def closing_yaw(demo) -> np.ndarray:
     """The yaw (radians) the fingers close along at every recorded step."""
     closing = Rotation.from_quat(demo.arrays["labels/eef_quat"]).as_matrix()[:, :, 0]
