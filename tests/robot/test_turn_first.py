@@ -5,15 +5,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import h5py
 import numpy as np
 import pytest
 
-from automa_robot.collect import CollectConfig, collect
+from automa_robot.collect import CollectConfig
 from automa_robot.dataset import DatasetError
 from automa_robot.episode import run_episode
 from automa_robot.experts import SortExpert, make_expert, wrap_half
 from automa_robot.tasks import TaskEnv
+from tests.robot.stored_settings import assert_setting_is_stored
 from tests.robot.test_cli_errors import assert_one_line_error, run
 from tests.robot.test_turn_mistakes import closing_yaw
 
@@ -68,13 +68,4 @@ def test_a_turn_first_is_refused_where_it_does_not_apply(tmp_path: Path, sort_en
 
 
 def test_the_dataset_records_the_order_and_a_merge_keeps_to_it(tmp_path: Path) -> None:
-    out = tmp_path / "sort-first.hdf5"
-    collect(CollectConfig(task="sort", out=out, demos=1, image_size=32, turn_first=True))
-    with h5py.File(out, "r") as handle:
-        assert bool(handle["data"].attrs["turn_first"]) is True
-    info = run("data", "info", str(out))
-    assert "expert turns first" in info.stdout
-    with pytest.raises(DatasetError, match="turn_first=True, not False"):
-        collect(CollectConfig(task="sort", out=out, demos=2, image_size=32))
-    with h5py.File(out, "r") as handle:
-        assert len(handle["data"]) == 1, "the refused merge left the file as it was"
+    assert_setting_is_stored(tmp_path / "sort-first.hdf5", "turn_first", True, "expert turns first")
