@@ -102,29 +102,27 @@ class CollectConfig:
             raise DatasetError(
                 f"grasp turn must be one of: {', '.join(GRASP_TURNS)}; got {self.grasp_turn!r}"
             )
-        if self.grasp_turn != "mesh" and task_spec(self.task).family != "sort":
-            raise DatasetError(
-                f"--grasp-turn applies to the sort tasks, whose objects differ in symmetry; "
-                f"{self.task!r} grasps cubes; leave it out"
-            )
         if not 0.0 <= self.turn_mistakes <= 1.0:
             raise DatasetError(
                 f"turn mistakes is a share of episodes in [0, 1], got {self.turn_mistakes}"
             )
-        if self.turn_mistakes and task_spec(self.task).family != "sort":
-            raise DatasetError(
-                f"--turn-mistakes applies to the sort tasks, whose grasps turn the hand; "
-                f"{self.task!r} grasps cubes; leave it out"
-            )
+        # Settings of Sort's expert, with why they mean nothing to the cube tasks.
+        sort_only = {
+            "--grasp-turn": (self.grasp_turn != "mesh", "whose objects differ in symmetry"),
+            "--turn-mistakes": (bool(self.turn_mistakes), "whose grasps turn the hand"),
+            "--turn-first": (self.turn_first, "whose grasps turn the hand"),
+        }
+        if task_spec(self.task).family != "sort":
+            for flag, (given, why) in sort_only.items():
+                if given:
+                    raise DatasetError(
+                        f"{flag} applies to the sort tasks, {why}; "
+                        f"{self.task!r} grasps cubes; leave it out"
+                    )
         if self.turn_mistakes and self.dagger is not None:
             raise DatasetError(
                 "--turn-mistakes sets the scripted expert's first approach; with --dagger the "
                 "policy drives; leave it out"
-            )
-        if self.turn_first and task_spec(self.task).family != "sort":
-            raise DatasetError(
-                f"--turn-first applies to the sort tasks, whose grasps turn the hand; "
-                f"{self.task!r} grasps cubes; leave it out"
             )
         if self.turn_first and self.turn_mistakes:
             raise DatasetError(
