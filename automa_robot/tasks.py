@@ -23,6 +23,27 @@ TASK_FAMILIES = tuple(FAMILY_ENV_CLASSES)
 FAMILY_OBJECTS: dict[str, tuple[str, ...]] = {"cubes": tuple(PALETTE), "sort": SORT_OBJECTS}
 
 
+def _cube_scene_distractors(scene: dict[str, Any], slots: tuple[str, ...]) -> int | None:
+    if "half_sizes" not in scene:
+        return None
+    return len(scene["half_sizes"]) - len(slots)
+
+
+def _sort_scene_distractors(scene: dict[str, Any], slots: tuple[str, ...]) -> int | None:
+    if "distractors" not in scene:
+        return None
+    # SortBins keeps the other three PickPlace objects on the table, or none of them.
+    return len(SORT_OBJECTS) - len(slots) if scene["distractors"] else 0
+
+
+# How many distractors a family's scene kwargs put on the table (None: the kwargs leave it
+# to the env class's default), so a spec's count and its scene cannot say two things.
+FAMILY_SCENE_DISTRACTORS: dict[str, Callable[[dict[str, Any], tuple[str, ...]], int | None]] = {
+    "cubes": _cube_scene_distractors,
+    "sort": _sort_scene_distractors,
+}
+
+
 @dataclass(frozen=True)
 class TaskSpec:
     """Static description of a task, as listed by ``automa tasks``."""
@@ -53,6 +74,12 @@ class TaskSpec:
             raise ValueError(
                 f"task {self.name!r}: fixed objects fill the slots {', '.join(self.slots)} "
                 f"one each; got {len(self.fixed_objects)} ({', '.join(self.fixed_objects)})"
+            )
+        in_scene = FAMILY_SCENE_DISTRACTORS[self.family](self.scene, self.slots)
+        if in_scene is not None and in_scene != self.distractors:
+            raise ValueError(
+                f"task {self.name!r}: says {self.distractors} distractors but its scene "
+                f"{self.scene} puts {in_scene} on the table; make the count and the scene agree"
             )
         known = FAMILY_OBJECTS[self.family]
         unknown = [name for name in self.fixed_objects if name not in known]

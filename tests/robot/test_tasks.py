@@ -159,3 +159,36 @@ def test_collect_config_rejects_an_unknown_task(tmp_path):
 
     with pytest.raises(DatasetError, match="unknown task 'juggle'; use one of: lift, stack"):
         CollectConfig("juggle", tmp_path / "out.hdf5", demos=1)
+
+
+def test_task_spec_refuses_a_distractor_count_its_scene_contradicts():
+    from automa_robot.tasks import FAMILY_SCENE_DISTRACTORS, TaskSpec
+
+    with pytest.raises(ValueError, match="says 3 distractors but its scene .* puts 0"):
+        TaskSpec(
+            "sort_x",
+            "sort",
+            ("object",),
+            3,
+            "",
+            0,
+            0,
+            10,
+            family="sort",
+            scene={"distractors": False},
+        )
+    with pytest.raises(ValueError, match="says 0 distractors but its scene .* puts 3"):
+        TaskSpec(
+            "stack_x",
+            "stack",
+            ("top", "bottom"),
+            0,
+            "",
+            0,
+            0,
+            10,
+            family="cubes",
+            scene={"half_sizes": (0.02,) * 5},
+        )
+    for spec in TASKS.values():
+        assert FAMILY_SCENE_DISTRACTORS[spec.family](spec.scene, spec.slots) == spec.distractors
