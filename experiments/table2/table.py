@@ -4,10 +4,12 @@ A run is named `<task>_<method>[-<variant>][-<dataset>]` in the logs (eval_, tra
 config_ files): `eval_stack_image-bc-300demos.json`. The dataset suffix names its collection,
 `collect_<task>[-<dataset>].json`, which gives the demo count. The main rows are the three
 methods on each task's main dataset (`MAIN_DATA`); every other run follows as a labelled
-variant. With `--stages` it prints how far each run's trials got instead (the runs whose
+variant. With `--best` it prints each task's best run of each method beside the paper's
+row (runs of 100 trials or more), with `--stages` how far each run's trials got (the runs whose
 evaluation logs score stages), and with `--inspect` the paper's Table III: each run's module
 accuracy and errors on its held-out demos (`automa inspect`, the `inspect_` files).
-`--readme README.md` rewrites all three tables where they stand in the README.
+`--readme README.md experiments/table2/FINDINGS.md` rewrites all four tables where they
+stand in those files.
 """
 
 from __future__ import annotations
@@ -339,6 +341,40 @@ def results_table() -> str:
     return "\n".join(rows + variants)
 
 
+# The best-run table counts only runs evaluated over this many trials or more.
+BEST_MIN_TRIALS = 100
+
+
+def best_table() -> str:
+    """Each task's best run of each method over 100 trials or more, beside the paper's row."""
+    rows = [
+        "| task | method | paper | ours: best run (95% Wilson) | runs of 100+ trials | best run |",
+        "|---|---|---|---|---|---|",
+    ]
+    best: dict[tuple[str, str], tuple[float, str, str]] = {}
+    counts: dict[tuple[str, str], int] = {}
+    for task, run, method, label, _, _ in _labelled_runs():
+        evaluation = _read(LOGS / f"eval_{task}_{run}.json")
+        if evaluation is None or evaluation["trials"] < BEST_MIN_TRIALS:
+            continue
+        key = (task, method)
+        counts[key] = counts.get(key, 0) + 1
+        low, high = evaluation["wilson_95"]
+        cell = f"{evaluation['success_rate']:.0%} ({low:.0%}-{high:.0%})"
+        # The first listed of equal rates stays: the main rows come first.
+        if key not in best or evaluation["success_rate"] > best[key][0]:
+            best[key] = (evaluation["success_rate"], cell, label)
+    for task in TASKS:
+        for method in METHODS.values():
+            if (task, method) in best:
+                _, cell, label = best[(task, method)]
+                rows.append(
+                    f"| {task} | {method} | {PAPER[method][task]}% | {cell} | "
+                    f"{counts[(task, method)]} | {label} |"
+                )
+    return "\n".join(rows)
+
+
 def stages_table() -> str:
     """How far the trials got (`automa eval`'s stages), for the runs whose logs score them."""
     rows = [
@@ -409,33 +445,40 @@ def inspect_table() -> str:
     return "\n".join(rows)
 
 
-TABLES = {"--stages": stages_table, "--inspect": inspect_table}
+TABLES = {"--best": best_table, "--stages": stages_table, "--inspect": inspect_table}
 
 
-def update_readme(path: Path) -> None:
-    """Rewrite every table of this script in ``path`` in place, found by its header row."""
-    lines = path.read_text().splitlines()
-    for make in (results_table, stages_table, inspect_table):
+def update_readme(*paths: Path) -> None:
+    """Rewrite every table of this script in place, in whichever of ``paths`` holds it."""
+    texts = {path: path.read_text().splitlines() for path in paths}
+    for make in (best_table, results_table, stages_table, inspect_table):
         table = make().splitlines()
-        if table[0] not in lines:
-            sys.exit(f"{path}: no table with the header {table[0]!r}; paste `table.py` output once")
+        holder = next((path for path, lines in texts.items() if table[0] in lines), None)
+        if holder is None:
+            names = ", ".join(str(path) for path in paths)
+            sys.exit(
+                f"{names}: no table with the header {table[0]!r}; paste `table.py` output once"
+            )
+        lines = texts[holder]
         start = lines.index(table[0])
         end = start
         while end < len(lines) and lines[end].startswith("|"):
             end += 1
         lines[start:end] = table
-    temporary = path.with_name(path.name + ".tmp")
-    temporary.write_text("\n".join(lines) + "\n")
-    temporary.replace(path)
+    # Every table is found before any file is written, so a missing one changes nothing.
+    for path, lines in texts.items():
+        temporary = path.with_name(path.name + ".tmp")
+        temporary.write_text("\n".join(lines) + "\n")
+        temporary.replace(path)
 
 
 def main() -> None:
     flags = sys.argv[1:]
-    if len(flags) == 2 and flags[0] == "--readme":
-        update_readme(Path(flags[1]))
+    if len(flags) >= 2 and flags[0] == "--readme":
+        update_readme(*(Path(flag) for flag in flags[1:]))
         return
     if len(flags) > 1 or (flags and flags[0] not in TABLES):
-        sys.exit(f"usage: table.py [{' | '.join(TABLES)} | --readme README.md]")
+        sys.exit(f"usage: table.py [{' | '.join(TABLES)} | --readme README.md [MORE.md ...]]")
     print(TABLES[flags[0]]() if flags else results_table())
 
 

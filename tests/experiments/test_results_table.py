@@ -69,19 +69,45 @@ def test_the_readme_tables_are_rewritten_where_they_stand(
 ) -> None:
     headers = [make().splitlines()[0] for make in (table.results_table, table.stages_table)]
     inspect_header = table.inspect_table().splitlines()[0]
+    best_header = table.best_table().splitlines()[0]
     readme = tmp_path / "README.md"
     old_rows = "| stale | row |\n| another | stale row |"
     readme.write_text(
-        f"# Results\n\n{headers[0]}\n{old_rows}\n\nStages:\n\n{headers[1]}\n{old_rows}\n\n"
+        f"# Results\n\nBest:\n\n{best_header}\n{old_rows}\n\nAll:\n\n"
+        f"{headers[0]}\n{old_rows}\n\nStages:\n\n{headers[1]}\n{old_rows}\n\n"
         f"Table III:\n\n{inspect_header}\n{old_rows}\nThe end.\n"
     )
     table.update_readme(readme)
     text = readme.read_text()
     assert "stale" not in text
-    for make in (table.results_table, table.stages_table, table.inspect_table):
+    for make in (table.best_table, table.results_table, table.stages_table, table.inspect_table):
         assert make() in text
-    assert text.startswith("# Results\n\n") and text.endswith("\nThe end.\n")
-    assert "\nStages:\n" in text and "\nTable III:\n" in text
+    assert text.startswith("# Results\n\nBest:\n\n") and text.endswith("\nThe end.\n")
+    assert "\nAll:\n" in text and "\nStages:\n" in text and "\nTable III:\n" in text
+
+
+def test_the_best_table_takes_each_methods_best_run_of_100_trials_or_more(
+    table: ModuleType,
+) -> None:
+    def run(name: str, rate: float, trials: int, wilson: list[float]) -> None:
+        (table.LOGS / f"train_lift_{name}.json").write_text(
+            json.dumps({"steps": 2000, "seconds": 60.0})
+        )
+        evaluation = {
+            "success_rate": rate,
+            "wilson_95": wilson,
+            "trials": trials,
+            "policy_ms_per_step": 6.0,
+        }
+        (table.LOGS / f"eval_lift_{name}.json").write_text(json.dumps(evaluation))
+
+    run("automa", 0.81, 100, [0.72, 0.87])
+    run("automa-chunk10-seed1", 1.0, 30, [0.89, 1.0])  # too few trials to count
+    run("modattn", 0.08, 100, [0.04, 0.15])
+    assert table.best_table().splitlines()[2:] == [
+        "| lift | AutoMA | 100% | 95% (89%-98%) | 2 | AutoMA, action chunks of 10 |",
+        "| lift | ModAttn | 96% | 8% (4%-15%) | 1 | ModAttn |",
+    ]
 
 
 def test_a_readme_without_a_table_is_left_alone(table: ModuleType, tmp_path: Path) -> None:
@@ -90,3 +116,27 @@ def test_a_readme_without_a_table_is_left_alone(table: ModuleType, tmp_path: Pat
     with pytest.raises(SystemExit, match="no table with the header"):
         table.update_readme(readme)
     assert readme.read_text() == "# No tables here\n"
+
+
+def test_tables_split_over_two_files_are_each_rewritten_where_they_stand(
+    table: ModuleType, tmp_path: Path
+) -> None:
+    makers = (table.best_table, table.results_table, table.stages_table, table.inspect_table)
+    headers = [make().splitlines()[0] for make in makers]
+    stale = "| stale | row |"
+    readme, findings = tmp_path / "README.md", tmp_path / "FINDINGS.md"
+    readme.write_text(f"# R\n\n{headers[0]}\n{stale}\n\n{headers[1]}\n{stale}\n")
+    findings.write_text(f"# F\n\n{headers[2]}\n{stale}\n\n{headers[3]}\n{stale}\n")
+    table.update_readme(readme, findings)
+    assert readme.read_text() == f"# R\n\n{makers[0]()}\n\n{makers[1]()}\n"
+    assert findings.read_text() == f"# F\n\n{makers[2]()}\n\n{makers[3]()}\n"
+
+
+def test_a_table_in_neither_file_leaves_both_files_alone(table: ModuleType, tmp_path: Path) -> None:
+    header = table.best_table().splitlines()[0]
+    readme, findings = tmp_path / "README.md", tmp_path / "FINDINGS.md"
+    readme.write_text(f"{header}\n| stale | row |\n")
+    findings.write_text("# nothing\n")
+    with pytest.raises(SystemExit, match="no table with the header"):
+        table.update_readme(readme, findings)
+    assert readme.read_text() == f"{header}\n| stale | row |\n"
