@@ -14,7 +14,9 @@ demos' seeds (checked against the seeds recorded in the checkpoint), writes one 
 line per trial, optionally a GIF per trial with each localiser's attention drawn on the
 frame, and reports the success rate with a 95% Wilson interval and the policy's
 milliseconds per control step. Each trial line names the checkpoint that ran it, so an
-evaluation can resume from its log without rerunning a trial.
+evaluation can resume from its log without rerunning a trial. A policy can be averaged with
+others (`average_with`): it acts on the mean of their action chunks, an ensemble of
+training runs.
 """
 
 from __future__ import annotations
@@ -48,6 +50,10 @@ def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float
     centre = (p + z * z / (2 * trials)) / denominator
     half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denominator
     return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def _steps(count: int) -> str:
+    return f"{count} step{'s' if count != 1 else ''}"
 
 
 class PolicyError(ValueError):
@@ -93,16 +99,48 @@ class Policy:
         ]
         self.horizon = self.plan.output_horizon
         self.ensemble = ChunkEnsemble(self.horizon, ensemble_decay)
+        # Policies whose action chunks this one averages with its own (`average_with`).
+        self.partners: list[Policy] = []
         self._torch = torch
+
+    def average_with(self, others: list[Policy]) -> None:
+        """Act on the mean of this policy's action chunks and those of ``others``."""
+        for other in others:
+            mine = (self.horizon, len(self.action_mean))
+            theirs = (other.horizon, len(other.action_mean))
+            if theirs != mine:
+                raise PolicyError(
+                    f"`{other.path}` predicts {_steps(theirs[0])} of {theirs[1]} action values "
+                    f"at a time, `{self.path}` {_steps(mine[0])} of {mine[1]}; average "
+                    "policies whose output is the same `action(N, horizon=H)`"
+                )
+            for key, default in (("robot", "Panda"), ("camera", "agentview"), ("image_size", 128)):
+                if other.details.get(key, default) != self.details.get(key, default):
+                    raise PolicyError(
+                        f"`{other.path}` was trained with {key} "
+                        f"{other.details.get(key, default)!r}, `{self.path}` with "
+                        f"{self.details.get(key, default)!r}; average policies trained on "
+                        "the same robot, camera and image size"
+                    )
+        self.partners = list(others)
+
+    def demo_seeds(self) -> set[int]:
+        """The episode seeds of every demo this policy, and those it averages with, learnt from."""
+        seeds = {int(s) for s in self.details.get("demo_seeds", [])}
+        for other in self.partners:
+            seeds |= other.demo_seeds()
+        return seeds
 
     def extra_cameras(self) -> tuple[str, ...]:
         """The cameras besides the dataset's own that the policy's image inputs read."""
         primary = f"{self.details.get('camera', 'agentview')}_image"
-        return tuple(
+        mine = tuple(
             self.bindings[item.name].removesuffix("_image")
             for item in self.plan.inputs
             if item.type.kind == "image" and self.bindings[item.name] != primary
         )
+        theirs = (camera for other in self.partners for camera in other.extra_cameras())
+        return tuple(dict.fromkeys((*mine, *theirs)))
 
     def reset(self) -> None:
         """Start a new episode: drop the action chunks of the last one."""
@@ -169,13 +207,10 @@ class Policy:
         self, obs: dict[str, Any], instruction: str, task_env: Any, attention: bool = False
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """(action in the env's units, extras: attention maps, points, categories, vectors)."""
-        torch = self._torch
-        inputs = self.inputs(obs, instruction, task_env)
-        with torch.no_grad():
-            output = self.model(inputs, need_attention=attention and self.kind != "image-bc")
-        width = len(self.action_mean)
-        chunk = output.predictions[self.plan.output][0].numpy()[: width * self.horizon]
-        chunk = chunk.reshape(self.horizon, width) * self.action_std + self.action_mean
+        chunk, output = self.chunk(obs, instruction, task_env, attention)
+        if self.partners:
+            chunks = [chunk, *(p.chunk(obs, instruction, task_env)[0] for p in self.partners)]
+            chunk = np.mean(chunks, axis=0)
         action = np.clip(self.ensemble.step(chunk), -1.0, 1.0).astype(np.float32)
         extras: dict[str, Any] = {}
         if attention and self.kind != "image-bc":
@@ -193,6 +228,18 @@ class Policy:
             }
             extras["vectors"] = self.vector_readings(output)
         return action, extras
+
+    def chunk(
+        self, obs: dict[str, Any], instruction: str, task_env: Any, attention: bool = False
+    ) -> tuple[np.ndarray, Any]:
+        """This policy's own action chunk (horizon x width, the env's units) and model output."""
+        torch = self._torch
+        inputs = self.inputs(obs, instruction, task_env)
+        with torch.no_grad():
+            output = self.model(inputs, need_attention=attention and self.kind != "image-bc")
+        width = len(self.action_mean)
+        chunk = output.predictions[self.plan.output][0].numpy()[: width * self.horizon]
+        return chunk.reshape(self.horizon, width) * self.action_std + self.action_mean, output
 
     def vector_readings(self, output: Any) -> dict[str, list[float]]:
         """Each field-labelled vector module's prediction, in the recorded field's units."""
@@ -399,6 +446,7 @@ class EvalReport:
     ensemble_decay: float = DECAY  # how the chunks covering a step are weighted (chunks.py)
     resumed: int = 0  # trials taken from an earlier run's log (`--resume`), not rerun
     stages: dict[str, int] = field(default_factory=dict)  # trials that got as far as each
+    averaged_with: list[str] = field(default_factory=list)  # checkpoints whose chunks it averaged
 
     def as_json(self) -> dict[str, Any]:
         """JSON-ready."""
@@ -422,13 +470,29 @@ def trial_seeds(count: int, base: int, exclude: set[int]) -> list[int]:
 _worker: dict[str, Any] = {}
 
 
-def policy_id(checkpoint: str | os.PathLike[str]) -> str:
-    """A short fingerprint of a checkpoint file, to tell which policy a logged trial ran."""
+def policy_id(checkpoint: str | os.PathLike[str], *average_with: str) -> str:
+    """A short fingerprint of a checkpoint file (and those averaged with it), to tell which
+    policy a logged trial ran."""
     digest = hashlib.sha256()
     with open(checkpoint, "rb") as stream:
         for block in iter(lambda: stream.read(1 << 20), b""):
             digest.update(block)
-    return digest.hexdigest()[:16]
+    single = digest.hexdigest()[:16]
+    if not average_with:
+        return single
+    # The partners' order does not change the mean, so it does not change the fingerprint.
+    parts = sorted([single, *(policy_id(other) for other in average_with)])
+    return hashlib.sha256(" ".join(parts).encode()).hexdigest()[:16]
+
+
+def load_policy(
+    checkpoint: str, average_with: tuple[str, ...] = (), ensemble_decay: float = DECAY
+) -> Policy:
+    """The policy in ``checkpoint``, averaged with those in ``average_with`` if any."""
+    policy = Policy.load(checkpoint, ensemble_decay)
+    if average_with:
+        policy.average_with([Policy.load(other) for other in average_with])
+    return policy
 
 
 def resume_trials(
@@ -519,14 +583,15 @@ def _init(
     threads: int,
     extra_cameras: tuple[str, ...] = (),
     ensemble_decay: float = DECAY,
+    average_with: tuple[str, ...] = (),
 ) -> None:
     import torch
 
     from automa_robot.tasks import TaskEnv
 
     torch.set_num_threads(threads)
-    _worker["policy"] = Policy.load(checkpoint, ensemble_decay)
-    _worker["policy_id"] = policy_id(checkpoint)
+    _worker["policy"] = load_policy(checkpoint, average_with, ensemble_decay)
+    _worker["policy_id"] = policy_id(checkpoint, *average_with)
     _worker["warm"] = False
     _worker["env"] = TaskEnv(task, robot, image, camera, extra_cameras=extra_cameras)
 
@@ -624,8 +689,12 @@ def evaluate_policy(
     resume: bool = False,
     overwrite: bool = False,
     ensemble_decay: float = DECAY,
+    average_with: tuple[str, ...] = (),
 ) -> tuple[EvalReport, list[Trial], list[np.ndarray]]:
     """Run `trials` episodes of `task` with the policy in `checkpoint`.
+
+    With `average_with`, the policy acts on the mean of its action chunks and those of the
+    policies in those checkpoints, and no trial seed is a demo seed of any of them.
 
     With `resume`, the trials already in `trial_log` (same seeds, same checkpoint) are kept
     and only the missing ones run, so a killed evaluation, or one extended to more trials,
@@ -634,21 +703,24 @@ def evaluate_policy(
     """
     from automa_robot.tasks import task_spec
 
-    policy = Policy.load(checkpoint)  # fail early, in this process, on a bad checkpoint
+    # Fail early, in this process, on a bad checkpoint or policies that cannot be averaged.
+    policy = load_policy(checkpoint, average_with)
     task_spec(task)
     details = policy.details
     robot = robot or details.get("robot", "Panda")
     image = int(details.get("image_size", 128))
     camera = details.get("camera", "agentview")
     extra_cameras = policy.extra_cameras()
-    exclude = {int(s) for s in details.get("demo_seeds", [])}
+    exclude = policy.demo_seeds()
     seeds = trial_seeds(trials, seed, exclude)
     with_video = (
         set(range(trials if videos is None else min(videos, trials))) if video_dir else set()
     )
     earlier: list[Trial] = []
     if resume and trial_log:
-        earlier = resume_trials(trial_log, seeds, policy_id(checkpoint), ensemble_decay)
+        earlier = resume_trials(
+            trial_log, seeds, policy_id(checkpoint, *average_with), ensemble_decay
+        )
     elif trial_log and not overwrite:
         refuse_overwrite(trial_log)
     done = {trial.trial for trial in earlier}
@@ -684,7 +756,17 @@ def evaluate_policy(
 
     try:
         if workers <= 1:
-            _init(checkpoint, task, robot, image, camera, threads, extra_cameras, ensemble_decay)
+            _init(
+                checkpoint,
+                task,
+                robot,
+                image,
+                camera,
+                threads,
+                extra_cameras,
+                ensemble_decay,
+                average_with,
+            )
             try:
                 for job in jobs:
                     trial, frames = run_trial(*job)
@@ -721,6 +803,7 @@ def evaluate_policy(
                         per,
                         extra_cameras,
                         ensemble_decay,
+                        average_with,
                     ),
                 )
                 try:
@@ -765,5 +848,6 @@ def evaluate_policy(
         ensemble_decay=ensemble_decay,
         resumed=len(earlier),
         stages=stage_counts([t.stage for t in results], bool(task_spec(task).goal)),
+        averaged_with=list(average_with),
     )
     return report, results, first_frames

@@ -41,6 +41,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(default: ACT's 0.01)",
     )
     parser.add_argument(
+        "--average-with",
+        action="append",
+        default=[],
+        metavar="CKPT",
+        help="also run the policy in CKPT and act on the mean of the policies' action chunks "
+        "(an ensemble of training runs, e.g. other seeds); repeat for more",
+    )
+    parser.add_argument(
         "--log",
         metavar="FILE",
         help="per-trial JSON lines (default: beside CKPT, eval_<task>.jsonl)",
@@ -67,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     """Evaluate and report."""
     from automa_robot.chunks import DECAY
     from automa_robot.pools import WorkerCrashError
-    from automa_robot.rollout import Policy, PolicyError, TrialLogError, evaluate_policy
+    from automa_robot.rollout import PolicyError, TrialLogError, evaluate_policy, load_policy
     from automa_robot.stages import STAGES
     from automa_robot.tasks import TASKS
 
@@ -81,8 +89,14 @@ def run(args: argparse.Namespace) -> int:
     decay = DECAY if args.ensemble_decay is None else args.ensemble_decay
     if not math.isfinite(decay):
         raise CommandError(f"--ensemble-decay must be a finite number, got {args.ensemble_decay}")
+    average_with = tuple(args.average_with)
+    if args.checkpoint in average_with:
+        raise CommandError(
+            f"--average-with {args.checkpoint} is the policy being evaluated; average it with "
+            "other checkpoints"
+        )
     try:
-        policy = Policy.load(args.checkpoint)
+        policy = load_policy(args.checkpoint, average_with)
     except PolicyError as error:
         raise CommandError(str(error)) from None
     task = args.task or policy.details.get("task")
@@ -131,6 +145,7 @@ def run(args: argparse.Namespace) -> int:
             resume=args.resume,
             overwrite=args.overwrite,
             ensemble_decay=decay,
+            average_with=average_with,
         )
     except (PolicyError, TrialLogError, WorkerCrashError) as error:
         raise CommandError(str(error)) from None
@@ -159,7 +174,13 @@ def run(args: argparse.Namespace) -> int:
             f"{task}: {report.successes}/{report.trials} succeeded "
             f"({report.success_rate:.0%}, 95% Wilson interval {low:.0%}-{high:.0%}); "
             f"policy {report.policy_ms_per_step:.1f} ms per control step "
-            f"(p95 {report.policy_ms_p95:.1f}); {report.kind} policy, no LLM/VLM at run time"
+            f"(p95 {report.policy_ms_p95:.1f}); {report.kind} policy"
+            + (
+                f" averaged with {len(average_with)} other{'s' if len(average_with) > 1 else ''}"
+                if average_with
+                else ""
+            )
+            + ", no LLM/VLM at run time"
             + (f"; {report.resumed} trials kept from the log" if report.resumed else "")
         )
         stages = report.stages
