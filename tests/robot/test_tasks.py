@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import inspect
 import json
+from typing import Any
 
 import h5py
 import numpy as np
@@ -100,42 +101,25 @@ def test_task_family_picks_the_scene_the_experts_and_dagger():
     assert {env_class_name(name) for name in TASKS if name not in REACTIVE_TASKS} == {"CubeTable"}
 
 
-def test_task_spec_rejects_an_unknown_family():
+def make_spec(family: str, slots: tuple[str, ...], distractors: int = 0, **fields: Any) -> Any:
+    """A task spec with nothing but what a check of its family, slots and scene looks at."""
     from automa_robot.tasks import TaskSpec
 
+    return TaskSpec(f"{family}_x", "x", slots, distractors, "", 0, 0, 10, family=family, **fields)
+
+
+def test_task_spec_rejects_an_unknown_family():
     with pytest.raises(ValueError, match="family must be one of cubes, sort"):
-        TaskSpec("juggle", "juggle", (), 0, "", 0, 0, 10, family="balls")
+        make_spec("balls", ())
 
 
 def test_task_spec_checks_its_fixed_objects_against_its_family_and_slots():
-    from automa_robot.tasks import FAMILY_OBJECTS, TaskSpec
+    from automa_robot.tasks import FAMILY_OBJECTS
 
     with pytest.raises(ValueError, match="fixed object 'banana' is not one the sort family"):
-        TaskSpec(
-            "sort_x",
-            "put the {object} in its bin",
-            ("object",),
-            0,
-            "",
-            0,
-            0,
-            10,
-            family="sort",
-            fixed_objects=("banana",),
-        )
+        make_spec("sort", ("object",), fixed_objects=("banana",))
     with pytest.raises(ValueError, match="fill the slots top, bottom one each; got 1"):
-        TaskSpec(
-            "stack_x",
-            "stack",
-            ("top", "bottom"),
-            0,
-            "",
-            0,
-            0,
-            10,
-            family="cubes",
-            fixed_objects=("red",),
-        )
+        make_spec("cubes", ("top", "bottom"), fixed_objects=("red",))
     for spec in TASKS.values():
         assert set(spec.fixed_objects) <= set(FAMILY_OBJECTS[spec.family]), spec.name
 
@@ -162,33 +146,11 @@ def test_collect_config_rejects_an_unknown_task(tmp_path):
 
 
 def test_task_spec_refuses_a_distractor_count_its_scene_contradicts():
-    from automa_robot.tasks import FAMILY_SCENE_DISTRACTORS, TaskSpec
+    from automa_robot.tasks import FAMILY_SCENE_DISTRACTORS
 
     with pytest.raises(ValueError, match="says 3 distractors but its scene .* puts 0"):
-        TaskSpec(
-            "sort_x",
-            "sort",
-            ("object",),
-            3,
-            "",
-            0,
-            0,
-            10,
-            family="sort",
-            scene={"distractors": False},
-        )
+        make_spec("sort", ("object",), 3, scene={"distractors": False})
     with pytest.raises(ValueError, match="says 0 distractors but its scene .* puts 3"):
-        TaskSpec(
-            "stack_x",
-            "stack",
-            ("top", "bottom"),
-            0,
-            "",
-            0,
-            0,
-            10,
-            family="cubes",
-            scene={"half_sizes": (0.02,) * 5},
-        )
+        make_spec("cubes", ("top", "bottom"), scene={"half_sizes": (0.02,) * 5})
     for spec in TASKS.values():
         assert FAMILY_SCENE_DISTRACTORS[spec.family](spec.scene, spec.slots) == spec.distractors
