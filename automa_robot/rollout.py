@@ -34,7 +34,7 @@ import numpy as np
 
 from automa_robot.chunks import DECAY, ChunkEnsemble
 from automa_robot.policy_data import EEF_POSE_KEY, canonical_pose, z_parameters
-from automa_robot.stages import StageTracker, stage_counts
+from automa_robot.stages import StageTracker, stage_counts, tipped_count
 
 # Evaluation seeds come from this stream; training demos use `collect`'s streams.
 EVAL_STREAM = 7_000_001
@@ -421,6 +421,8 @@ class Trial:
     # The chunk ensemble's decay (`automa eval --ensemble-decay`); None in older logs, which
     # all ran the default.
     ensemble_decay: float | None = None
+    # The most the named object tilted while down (stages.py); None in older logs.
+    tilt_deg: float | None = None
 
 
 @dataclass
@@ -446,6 +448,8 @@ class EvalReport:
     ensemble_decay: float = DECAY  # how the chunks covering a step are weighted (chunks.py)
     resumed: int = 0  # trials taken from an earlier run's log (`--resume`), not rerun
     stages: dict[str, int] = field(default_factory=dict)  # trials that got as far as each
+    # Trials whose named object was knocked over (tilted past stages.TIPPED_DEG while down).
+    tipped: int | None = None
     averaged_with: list[str] = field(default_factory=list)  # checkpoints whose chunks it averaged
 
     def as_json(self) -> dict[str, Any]:
@@ -608,7 +612,10 @@ def run_trial(
         policy.act(task_env.last_obs, episode.instruction, task_env, attention=True)
         _worker["warm"] = True
     policy.reset()
-    tracker = StageTracker(task_env.named_object_box().centre, task_env.goal_point() is not None)
+    start = task_env.named_object_box()
+    tracker = StageTracker(
+        start.centre, task_env.goal_point() is not None, start_rotation=start.rotation
+    )
     limit = max_steps or task_env.spec.max_steps
     frames: list[np.ndarray] = []
     timings: list[float] = []
@@ -661,6 +668,7 @@ def run_trial(
         round(tracker.nearest_goal_m * 100.0, 2) if math.isfinite(tracker.nearest_goal_m) else None,
         round(tracker.nearest_gap_m * 100.0, 2),
         policy.ensemble.decay,
+        round(tracker.down_tilt_deg, 1),
     )
     return trial, frames
 
@@ -848,6 +856,7 @@ def evaluate_policy(
         ensemble_decay=ensemble_decay,
         resumed=len(earlier),
         stages=stage_counts([t.stage for t in results], bool(task_spec(task).goal)),
+        tipped=tipped_count([t.tilt_deg for t in results]),
         averaged_with=list(average_with),
     )
     return report, results, first_frames

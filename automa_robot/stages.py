@@ -9,6 +9,10 @@ the wrong object, a hand that hovers); one that reached it but never lifted it m
 grasp; one that lifted it but never carried it over its goal went the wrong way or dropped
 it on the way; one that carried it there failed to set it down. Lift has no goal: being
 lifted is its success, so it has no `carried` stage.
+
+Beside the stages, a trial records how far the named object tilted from the way it stood
+at the start while it was still down (not lifted): a hand that knocks a tall object over
+leaves it in a pose no demo grasps, which is a failure of its own kind.
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ LIFT_M = 0.03
 # stacked cube must be centred within the 2.5 cm half size of the one below it.
 OVER_GOAL_M = 0.04
 STAGES = ("reached", "lifted", "carried", "success")
+# An object down and tilted further than this from its start has been knocked over.
+TIPPED_DEG = 45.0
 
 
 @dataclass(frozen=True)
@@ -60,6 +66,9 @@ class StageTracker:
     highest_lift_m: float = 0.0
     nearest_goal_m: float = float("inf")  # while lifted, seen from above
     succeeded: bool = False
+    # The object's rotation (3, 3) at the start; without it no tilt is measured.
+    start_rotation: np.ndarray | None = None
+    down_tilt_deg: float = 0.0  # the most it tilted from its start while not lifted
 
     def observe(
         self,
@@ -75,6 +84,8 @@ class StageTracker:
         self.nearest_gap_m = min(self.nearest_gap_m, target.gap(hand))
         lift = float(centre[2] - self.start[2])
         self.highest_lift_m = max(self.highest_lift_m, lift)
+        if self.start_rotation is not None and lift < LIFT_M:
+            self.down_tilt_deg = max(self.down_tilt_deg, tilt_deg(self.start_rotation, target))
         if goal is not None and lift >= LIFT_M:
             offset = float(np.linalg.norm(centre[:2] - np.asarray(goal[:2], dtype=np.float64)))
             self.nearest_goal_m = min(self.nearest_goal_m, offset)
@@ -92,6 +103,19 @@ class StageTracker:
         if self.nearest_gap_m <= REACH_M:
             return "reached"
         return "none"
+
+
+def tilt_deg(start_rotation: np.ndarray, now: Box) -> float:
+    """How far (degrees) the box's axis that pointed up at the start is from up now."""
+    was_up = np.asarray(start_rotation, dtype=np.float64).T @ np.array([0.0, 0.0, 1.0])
+    up_now = np.asarray(now.rotation, dtype=np.float64) @ was_up
+    return float(np.degrees(np.arccos(np.clip(up_now[2], -1.0, 1.0))))
+
+
+def tipped_count(tilts: list[float | None]) -> int | None:
+    """Trials whose object was knocked over; None when no trial measured its tilt."""
+    measured = [tilt for tilt in tilts if tilt is not None]
+    return sum(tilt > TIPPED_DEG for tilt in measured) if measured else None
 
 
 def stage_counts(stages: list[str | None], has_goal: bool = True) -> dict[str, int]:

@@ -190,6 +190,11 @@ def run(args: argparse.Namespace) -> int:
                 + ", ".join(f"{name} {stages[name]}" for name in STAGES if name in stages)
                 + f" of {stages['scored']}"
                 + (f" scored ({report.trials} in all)" if stages["scored"] < report.trials else "")
+                + (
+                    f"; the named object was knocked over in {report.tipped}"
+                    if report.tipped is not None
+                    else ""
+                )
             )
         print(
             f"wrote {log} and {summary_path}" + (f"; videos in {args.video}" if args.video else "")

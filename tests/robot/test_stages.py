@@ -10,9 +10,11 @@ from automa_robot.stages import (
     OVER_GOAL_M,
     REACH_M,
     STAGES,
+    TIPPED_DEG,
     Box,
     StageTracker,
     stage_counts,
+    tipped_count,
 )
 
 START = np.array([0.0, 0.0, 0.82])
@@ -57,6 +59,33 @@ def test_a_push_along_the_table_is_not_a_lift() -> None:
     assert tracker.stage == "none"
 
 
+def _about_x(degrees: float) -> np.ndarray:
+    angle = np.radians(degrees)
+    return np.array(
+        [[1, 0, 0], [0, np.cos(angle), -np.sin(angle)], [0, np.sin(angle), np.cos(angle)]]
+    )
+
+
+def test_the_tilt_is_measured_from_the_start_pose_while_the_object_is_down() -> None:
+    # An object that started on its side (the can lying down) is not tilted by lying so.
+    lying = _about_x(90)
+    tracker = StageTracker(START, start_rotation=lying)
+    half = np.full(3, 0.02)
+    tracker.observe(START + [0, 0, 0.2], Box(START, lying @ _about_x(30), half))
+    assert tracker.down_tilt_deg == pytest.approx(30.0)
+    # Swinging in the hand, lifted, does not count as knocked over.
+    tracker.observe(START + UP, Box(START + UP, lying @ _about_x(80), half))
+    assert tracker.down_tilt_deg == pytest.approx(30.0)
+    tracker.observe(START + [0, 0, 0.2], Box(START, lying @ _about_x(-90), half))
+    assert tracker.down_tilt_deg == pytest.approx(90.0)
+    # Without a start rotation nothing is measured.
+    untracked = StageTracker(START)
+    untracked.observe(START, Box(START, _about_x(90), half))
+    assert untracked.down_tilt_deg == 0.0
+    assert tipped_count([None, 10.0, TIPPED_DEG + 1, 90.0]) == 2
+    assert tipped_count([None, None]) is None
+
+
 def test_the_gap_is_to_the_box_surface_along_its_own_axes() -> None:
     # A 2 x 10 x 30 cm box turned a quarter turn about z: its long side lies along world x.
     quarter = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
@@ -95,7 +124,8 @@ def _track(task: str, seed: int, steps_after_lift: int | None) -> StageTracker:
     task_env = TaskEnv(task, image_size=64)
     try:
         task_env.reset(seed)
-        tracker = StageTracker(task_env.named_object_box().centre)
+        start = task_env.named_object_box()
+        tracker = StageTracker(start.centre, start_rotation=start.rotation)
         lifted_at = None
         for step, action in enumerate(make_expert(task_env).actions()):
             task_env.step(action)
@@ -133,6 +163,38 @@ def test_the_sort_expert_carries_its_object_over_the_goal(task: str) -> None:
     # The goal is the named object's own compartment, with or without distractors.
     tracker = _track(task, seed=4, steps_after_lift=None)
     assert tracker.stage == "success" and tracker.nearest_goal_m <= OVER_GOAL_M
+    # It picks the object up as it stands and sets it down upright enough.
+    assert tracker.down_tilt_deg < TIPPED_DEG
+
+
+def test_an_object_knocked_onto_its_side_is_tilted_by_a_right_angle() -> None:
+    from automa_robot.rollout import grip_position
+    from automa_robot.tasks import SORT_OBJECTS, TaskEnv
+
+    task_env = TaskEnv("sort", image_size=64)
+    try:
+        episode = task_env.reset(11)  # the milk carton, 14 cm tall
+        start = task_env.named_object_box()
+        tracker = StageTracker(start.centre, start_rotation=start.rotation)
+        sim = task_env.env.sim
+        obj = task_env.env.objects[SORT_OBJECTS.index(episode.object_names[0])]
+        pose = np.array(sim.data.get_joint_qpos(obj.joints[0]))
+        # Lay it on its side where it stood: a quarter turn about the world's x axis.
+        quarter = np.array([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0])
+        w1, x1, y1, z1 = quarter
+        w2, x2, y2, z2 = pose[3:]
+        pose[3:] = [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ]
+        sim.data.set_joint_qpos(obj.joints[0], pose)
+        sim.forward()
+        tracker.observe(grip_position(task_env), task_env.named_object_box())
+    finally:
+        task_env.close()
+    assert tracker.down_tilt_deg == pytest.approx(90.0, abs=1.0)
 
 
 def test_the_sort_expert_grips_a_tall_carton_inside_its_box_far_from_its_centre() -> None:

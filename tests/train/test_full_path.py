@@ -96,6 +96,8 @@ def test_eval_writes_trials_and_a_video(trained: Path, capsys: pytest.CaptureFix
     assert report["stages"]["scored"] == 1
     # Lifting the cube is Lift's task: it has no goal to carry it to.
     assert trial["goal_cm"] is None and "carried" not in report["stages"]
+    # Three steps do not knock the cube over: it is measured, and upright.
+    assert 0.0 <= trial["tilt_deg"] < 45.0 and report["tipped"] == 0
     gif = Image.open(report["videos"][0])
     assert gif.n_frames >= 3 and gif.size[0] == 64 * 3
 
