@@ -475,8 +475,7 @@ _worker: dict[str, Any] = {}
 
 
 def policy_id(checkpoint: str | os.PathLike[str], *average_with: str) -> str:
-    """A short fingerprint of a checkpoint file (and those averaged with it), to tell which
-    policy a logged trial ran."""
+    """A short fingerprint of the checkpoints a logged trial ran: one, or one averaged."""
     digest = hashlib.sha256()
     with open(checkpoint, "rb") as stream:
         for block in iter(lambda: stream.read(1 << 20), b""):
