@@ -16,7 +16,8 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-TIPPED_DEG = 45.0  # automa_robot.stages.TIPPED_DEG
+from automa_robot.stages import TIPPED_DEG
+
 FAILED_AT = ("none", "reached", "lifted", "carried")
 
 

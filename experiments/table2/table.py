@@ -236,18 +236,13 @@ SAME_TRAINING = {f"{RETRAINED}-decay{decay}": RETRAINED for decay in ("-100", "-
 for _variant, _trained in SAME_TRAINING.items():
     _decay = _variant.removeprefix(f"{_trained}-decay")
     VARIANTS[_variant] = f"{VARIANTS[_trained]}, eval --ensemble-decay {_decay}"
-# Evaluations that average a run's action chunks with other runs' (`eval --average-with`):
-# the training-seed-1 run on the same demos, or both 300-demo runs; the steps and wall time
-# shown are the first run's.
-for _averaged, _partners in (
-    ("-6k-chunk10-offset-avg2", "its training-seed-1 run"),
-    ("-6k-chunk10-offset-avg3", "the two 300-demo runs (training seeds 0 and 1)"),
-):
-    SAME_TRAINING[_averaged] = "-6k-chunk10-offset"
-    VARIANTS[_averaged] = (
-        f"{VARIANTS['-6k-chunk10-offset']}, acting on the mean of its chunks and those of "
-        f"{_partners} (eval --average-with; steps and wall time of one run)"
-    )
+# An evaluation that averages a run's action chunks with its training-seed-1 twin's
+# (`eval --average-with`); the steps and wall time shown are the first run's.
+SAME_TRAINING["-6k-chunk10-offset-avg2"] = "-6k-chunk10-offset"
+VARIANTS["-6k-chunk10-offset-avg2"] = (
+    f"{VARIANTS['-6k-chunk10-offset']}, acting on the mean of its chunks and those of its "
+    "training-seed-1 run (eval --average-with; steps and wall time of one run)"
+)
 
 
 def _read(path: Path) -> dict | None:
