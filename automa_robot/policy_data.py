@@ -44,6 +44,8 @@ from compiler.plan import Plan
 STD_FLOOR = 1e-2
 EEF_POSE_KEY = "robot0_eef_pose"
 IMITATE_KEY = "labels/imitate"  # written by `automa collect --mistakes`
+# What training does with the steps of a deliberate miss (DataConfig.mistake_steps).
+MISTAKE_STEPS = ("skip", "modules")
 # A gripper pointing down is a half turn about a horizontal axis, where axis-angle jumps
 # between +pi n and -pi n. Poses are read with the rotation vector on the side of this
 # direction (angle in [0, 2 pi)), which is the same rotation and continuous there.
@@ -85,12 +87,16 @@ class DemoRecord:
     # Where its images are held; the samples built from it hold theirs the same way.
     store: ImageStore = IN_MEMORY
 
+    def imitated(self, horizon: int) -> np.ndarray:
+        """Per step, whether its action chunk lies wholly outside a deliberate miss."""
+        if self.imitate is None:
+            return np.ones(len(self.actions), dtype=bool)
+        covered = action_chunks(self.imitate.reshape(-1, 1), horizon).reshape(len(self.actions), -1)
+        return np.asarray(covered.all(axis=1))
+
     def kept_rows(self, horizon: int) -> np.ndarray:
         """The steps to train on: those whose action chunk lies wholly outside a deliberate miss."""
-        if self.imitate is None:
-            return np.arange(len(self.actions))
-        covered = action_chunks(self.imitate.reshape(-1, 1), horizon).reshape(len(self.actions), -1)
-        return np.flatnonzero(covered.all(axis=1))
+        return np.flatnonzero(self.imitated(horizon))
 
 
 @dataclass
@@ -526,11 +532,25 @@ def _move_rows(
 
 
 @returning_freed_memory()
-def records_to_samples(records: list[DemoRecord], plan: Plan, stats: dict[str, Stats]) -> Demos:
-    """The records as normalised samples for `plan`; their observations move in (`_move_rows`)."""
+def records_to_samples(
+    records: list[DemoRecord], plan: Plan, stats: dict[str, Stats], mistake_steps: str = "skip"
+) -> Demos:
+    """The records as normalised samples for `plan`; their observations move in (`_move_rows`).
+
+    ``mistake_steps`` "skip" leaves out the steps of deliberate misses; "modules" keeps them
+    with their action marked absent (`Demos.action_present`), so only the other heads learn.
+    """
+    if mistake_steps not in MISTAKE_STEPS:
+        raise ValueError(f"mistake_steps must be one of {MISTAKE_STEPS}, got {mistake_steps!r}")
     if not records:
         return Demos([], {}, None, [], {})
-    kept = [(r, r.kept_rows(plan.output_horizon)) for r in records]
+    horizon = plan.output_horizon
+    action_present = None
+    if mistake_steps == "skip":
+        kept = [(r, r.kept_rows(horizon)) for r in records]
+    else:
+        kept = [(r, np.arange(len(r.actions))) for r in records]
+        action_present = np.concatenate([r.imitated(horizon) for r in records])
     instructions = [r.instruction for r, rows in kept for _ in rows]
     observations: dict[str, np.ndarray] = {}
     for item in plan.inputs:
@@ -564,7 +584,13 @@ def records_to_samples(records: list[DemoRecord], plan: Plan, stats: dict[str, S
         mean, std = z_parameters(stats[f"field/{key}"])
         fields[key] = ((value - mean) / std).astype(np.float32)
     return Demos(
-        instructions, observations, actions, objects, fields, objects_by_image=objects_by_image
+        instructions,
+        observations,
+        actions,
+        objects,
+        fields,
+        objects_by_image=objects_by_image,
+        action_present=action_present,
     )
 
 
@@ -623,6 +649,7 @@ class RobotSource:
         max_demos: int | None = None,
         occluded_points: bool = False,
         images: str = "auto",
+        mistake_steps: str = "skip",
     ) -> None:
         self.path = Path(path)
         self.plan = plan
@@ -639,8 +666,8 @@ class RobotSource:
         self.stats = self._stats()
         self._fingerprint = _fingerprint(self.train_records)  # before the images move out
         self.warnings = one_class_warnings(hierarchy, self.train_records)
-        self._train = records_to_samples(self.train_records, plan, self.stats)
-        self._val = records_to_samples(self.val_records, plan, self.stats)
+        self._train = records_to_samples(self.train_records, plan, self.stats, mistake_steps)
+        self._val = records_to_samples(self.val_records, plan, self.stats, mistake_steps)
 
     def _stats(self) -> dict[str, Stats]:
         records = self.train_records
@@ -715,7 +742,11 @@ def validation_metrics(model: Any, demos: Demos, batch_size: int = 128) -> dict[
             rows = list(range(begin, min(begin + batch_size, len(demos))))
             batch = make_batch(plan, demos, rows)
             prediction = model(batch.inputs).predictions[plan.output]
-            total += float((prediction - batch.labels[plan.output]).abs().mean(-1).sum())
-            count += len(rows)
+            error = (prediction - batch.labels[plan.output]).abs().mean(-1)
+            present = batch.present.get(plan.output)
+            if present is not None:
+                error = error[present]
+            total += float(error.sum())
+            count += len(error)
     found["action_l1"] = total / max(1, count)
     return found

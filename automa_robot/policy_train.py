@@ -36,6 +36,7 @@ import torch
 from automa_dsl.files import atomic_write_text
 from automa_dsl.model import Hierarchy
 from automa_robot.image_store import IMAGE_STORES
+from automa_robot.policy_data import MISTAKE_STEPS
 from compiler.baselines import ImageBCConfig
 from compiler.batch import Batch, Demos, make_batch
 from compiler.config import ConfigError, CurriculumStage, LossConfig, ModelConfig, TrainConfig
@@ -72,6 +73,12 @@ class DataConfig:
     # pages in, for datasets larger than memory) or "auto" (disk when the images would take
     # more than half the memory available). Either way the run trains to the same weights.
     images: str = "auto"
+    # The steps of a deliberate miss (`automa collect --mistakes`): "skip" leaves them out;
+    # "modules" trains every module on them but the controller, whose labels there are the
+    # miss. The other labels hold wherever the hand is, and only on the misses do the demos
+    # show a hand low and off the object: without them a module reading how far the hand is
+    # from the object learns that a hand going down is above it.
+    mistake_steps: str = "skip"
 
     def __post_init__(self) -> None:
         if not isinstance(self.input_noise, dict):
@@ -105,6 +112,11 @@ class DataConfig:
         if self.images not in IMAGE_STORES:
             raise ConfigError(
                 f"data.images must be one of {', '.join(IMAGE_STORES)}, got {self.images!r}"
+            )
+        if self.mistake_steps not in MISTAKE_STEPS:
+            raise ConfigError(
+                f"data.mistake_steps must be one of {', '.join(MISTAKE_STEPS)}, "
+                f"got {self.mistake_steps!r}"
             )
 
 
@@ -617,6 +629,7 @@ def train_policy(
         max_demos=run_config.data.max_demos,
         occluded_points=run_config.data.occluded_points,
         images=run_config.data.images,
+        mistake_steps=run_config.data.mistake_steps,
     )
     if world.main:
         # Before the progress bar: a run this says something about may not be worth waiting for.

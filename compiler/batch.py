@@ -83,6 +83,9 @@ class Demos:
     fields: dict[str, np.ndarray] = field(default_factory=dict)
     answers: dict[str, list[str]] = field(default_factory=dict)
     objects_by_image: dict[str, list[dict[str, tuple[float, float]]]] = field(default_factory=dict)
+    # Per sample, False where its action is not to be learnt (a step of a deliberate
+    # mistake, kept for the other labels); None means every action is.
+    action_present: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.instructions)
@@ -253,6 +256,8 @@ def make_batch(plan: Plan, demos: Demos, rows: list[int] | np.ndarray) -> Batch:
             values = torch.as_tensor(demos.actions[rows], dtype=torch.float32).reshape(
                 len(rows), -1
             )
+            if demos.action_present is not None:
+                present = [bool(demos.action_present[r]) for r in rows]
         else:  # vector: always a field
             label = head.supervision
             assert isinstance(label, FieldLabel)

@@ -7,13 +7,19 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+import torch
 
 from automa_dsl.loader import load
 from automa_robot.collect import CollectConfig, collect
 from automa_robot.dataset import DatasetError
 from automa_robot.episode import MISS_RANGE_M, draw_miss
 from automa_robot.policy_data import DemoRecord, RobotSource
+from automa_robot.policy_train import DataConfig
+from compiler.batch import make_batch
+from compiler.config import ConfigError, ModelConfig
+from compiler.losses import compute_losses
 from compiler.lower import lower
+from compiler.model import PlanModel
 from tests.robot.test_cli_errors import assert_one_line_error, run
 from tests.train.conftest import ROOT
 
@@ -90,6 +96,35 @@ def test_training_leaves_out_the_miss(missed_stack: Path) -> None:
     assert len(samples.actions) == len(samples.objects) == len(samples)
     for name, value in samples.observations.items():
         assert len(value) == len(samples), name
+
+
+def test_modules_learn_from_the_miss_and_the_controller_does_not(missed_stack: Path) -> None:
+    hierarchy = load(ROOT / "hierarchies" / "stack.hier")
+    plan = lower(hierarchy)
+    source = RobotSource(missed_stack, hierarchy, plan, val_fraction=0.0, mistake_steps="modules")
+    (record,) = source.train_records
+    samples = source.training()
+    imitated = record.imitated(plan.output_horizon)
+    assert len(samples) == len(record.actions) > int(imitated.sum())
+    assert samples.action_present is not None
+    assert np.array_equal(samples.action_present, imitated)
+    batch = make_batch(plan, samples, np.arange(len(samples)))
+    assert np.array_equal(batch.present[plan.output].numpy(), imitated)
+    # The localisers are supervised on the miss's steps too, wherever their cube is seen.
+    localisers = [head.module for head in plan.heads if head.type == "point2d"]
+    assert localisers
+    assert any(bool(batch.present[m][~torch.from_numpy(imitated)].any()) for m in localisers)
+    # The controller's loss reads only the imitated steps: the miss's actions do not count.
+    model = PlanModel(
+        plan, ModelConfig(width=16, heads=2, text_encoder="learned", image_channels=4)
+    )
+    with torch.no_grad():
+        output = model(batch.inputs, need_attention=True)
+    before = compute_losses(plan, output, batch).action
+    batch.labels[plan.output][~torch.from_numpy(imitated)] += 5.0
+    assert torch.isclose(compute_losses(plan, output, batch).action, before)
+    with pytest.raises(ConfigError, match="mistake_steps must be one of skip, modules"):
+        DataConfig(mistake_steps="all")
 
 
 @pytest.fixture(scope="module", params=["lift", "sort"])
