@@ -67,6 +67,7 @@ class CollectConfig:
     grasp_turn: str = "mesh"  # Sort's expert's rule for the yaw it grasps at (GRASP_TURNS)
     turn_mistakes: float = 0.0  # share of Sort episodes whose first approach turns short
     turn_first: bool = False  # Sort's expert turns to its grasp yaw in place before moving
+    top_mistakes: float = 0.0  # share of Sort episodes whose first descent lands on the top
     # A checkpoint that drives every episode while the state-reactive expert labels it
     # (DAgger); every episode is kept, failed ones most of all.
     dagger: Path | None = None
@@ -106,11 +107,16 @@ class CollectConfig:
             raise DatasetError(
                 f"turn mistakes is a share of episodes in [0, 1], got {self.turn_mistakes}"
             )
+        if not 0.0 <= self.top_mistakes <= 1.0:
+            raise DatasetError(
+                f"top mistakes is a share of episodes in [0, 1], got {self.top_mistakes}"
+            )
         # Settings of Sort's expert, with why they mean nothing to the cube tasks.
         sort_only = {
             "--grasp-turn": (self.grasp_turn != "mesh", "whose objects differ in symmetry"),
             "--turn-mistakes": (bool(self.turn_mistakes), "whose grasps turn the hand"),
             "--turn-first": (self.turn_first, "whose grasps turn the hand"),
+            "--top-mistakes": (bool(self.top_mistakes), "whose objects are tall enough to land on"),
         }
         if task_spec(self.task).family != "sort":
             for flag, (given, why) in sort_only.items():
@@ -122,6 +128,11 @@ class CollectConfig:
         if self.turn_mistakes and self.dagger is not None:
             raise DatasetError(
                 "--turn-mistakes sets the scripted expert's first approach; with --dagger the "
+                "policy drives; leave it out"
+            )
+        if self.top_mistakes and self.dagger is not None:
+            raise DatasetError(
+                "--top-mistakes sets the scripted expert's first descent; with --dagger the "
                 "policy drives; leave it out"
             )
         if self.turn_first and self.turn_mistakes:
@@ -211,6 +222,7 @@ def dataset_meta(config: CollectConfig) -> DatasetMeta:
         config.grasp_turn,
         config.turn_mistakes,
         config.turn_first,
+        config.top_mistakes,
     )
 
 
@@ -262,6 +274,7 @@ def _run_attempt(episode: int) -> Attempt:
             config.grasp_turn,
             config.turn_mistakes,
             config.turn_first,
+            config.top_mistakes,
         )
     demo.episode.extra["episode"] = episode
     kept = demo.success or config.dagger is not None
@@ -298,7 +311,14 @@ def _check_compatible(out: Path, meta: DatasetMeta, dagger: bool = False) -> Dat
     if not dagger:
         # DAgger episodes are added to the demos the policy learnt from, however those
         # were collected; the file's settings keep describing its expert demos.
-        names += ["action_noise", "mistakes", "grasp_turn", "turn_mistakes", "turn_first"]
+        names += [
+            "action_noise",
+            "mistakes",
+            "grasp_turn",
+            "turn_mistakes",
+            "turn_first",
+            "top_mistakes",
+        ]
     for name in names:
         if getattr(have, name) != getattr(meta, name):
             raise DatasetError(

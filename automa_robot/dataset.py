@@ -55,6 +55,7 @@ class DatasetMeta:
     grasp_turn: str = "mesh"  # Sort's expert's rule for the yaw it grasps at
     turn_mistakes: float = 0.0  # share of Sort episodes whose first approach turns short
     turn_first: bool = False  # Sort's expert turned to its grasp yaw in place before moving
+    top_mistakes: float = 0.0  # share of Sort episodes whose first descent lands on the top
 
     def as_attrs(self) -> dict[str, Any]:
         """The ``data`` group's attributes for this meta."""
@@ -71,6 +72,7 @@ class DatasetMeta:
             "grasp_turn": self.grasp_turn,
             "turn_mistakes": self.turn_mistakes,
             "turn_first": self.turn_first,
+            "top_mistakes": self.top_mistakes,
         }
 
 
@@ -167,6 +169,7 @@ def read_meta(handle: Any) -> DatasetMeta:
         grasp_turn=str(attrs.get("grasp_turn", "mesh")),
         turn_mistakes=float(attrs.get("turn_mistakes", 0.0)),
         turn_first=bool(attrs.get("turn_first", False)),
+        top_mistakes=float(attrs.get("top_mistakes", 0.0)),
     )
 
 
@@ -282,6 +285,7 @@ def _summarise(path: Path) -> dict[str, Any]:
             "grasp_turn": meta.grasp_turn,
             "turn_mistakes": meta.turn_mistakes,
             "turn_first": meta.turn_first,
+            "top_mistakes": meta.top_mistakes,
             "env_name": meta.env_args.get("env_name"),
             "demos": len(names),
             "total_steps": int(data.attrs.get("total", sum(lengths))),

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from automa_robot.experts import make_expert
+from automa_robot.experts import TopLanding, make_expert
 from automa_robot.projection import CameraProjector
 from automa_robot.tasks import Episode, TaskEnv
 
@@ -122,12 +122,20 @@ NOISE_CORRELATION = 0.9
 NOISE_STREAM = 0x6E6F  # keeps the noise independent of the scene the episode seed draws
 MISTAKE_STREAM = 0x6D69  # and the mistakes independent of both
 TURN_MISTAKE_STREAM = 0x7475  # and the short turns independent of all three
+TOP_MISTAKE_STREAM = 0x746F  # and the landings on the top independent of all four
 # How far beside its target (the bottom cube, or the object to grasp) a deliberate miss
 # goes: the misses trained policies make.
 MISS_RANGE_M = (0.03, 0.07)
 # The share of its turn a deliberately short first approach makes: the policies that fail
 # Sort's cereal box turn too little, some hardly at all.
 SHORT_TURN_RANGE = (0.0, 0.6)
+# How far inside the object's edge a deliberate landing on its top brings the finger down
+# (metres), and, for the half of them that come turned wrong, how wrong (radians): traced in
+# closed loop, the policies that knock the milk carton and the cereal box over come down
+# 1-3 cm off the centre, and on the cereal box 35-58 degrees short of its turn.
+TOP_OVERSHOOT_RANGE_M = (0.003, 0.015)
+TOP_TURN_ERROR_RANGE = (np.radians(25.0), np.radians(50.0))
+TOP_TURNED_SHARE = 0.5
 
 
 class ActionNoise:
@@ -171,6 +179,18 @@ def draw_short_turn(seed: int, turn_mistakes: float) -> float | None:
     return float(rng.uniform(*SHORT_TURN_RANGE))
 
 
+def draw_top_landing(seed: int, top_mistakes: float) -> TopLanding | None:
+    """With probability ``top_mistakes``, how an episode's first descent lands on the top."""
+    rng = np.random.default_rng([seed, TOP_MISTAKE_STREAM])
+    if top_mistakes <= 0 or rng.random() >= top_mistakes:
+        return None
+    side = float(rng.choice([-1.0, 1.0]))
+    overshoot = float(rng.uniform(*TOP_OVERSHOOT_RANGE_M))
+    turned = rng.random() < TOP_TURNED_SHARE
+    turn_error = float(rng.choice([-1.0, 1.0]) * rng.uniform(*TOP_TURN_ERROR_RANGE))
+    return TopLanding(side, overshoot, turn_error if turned else 0.0)
+
+
 def run_episode(
     task_env: TaskEnv,
     seed: int,
@@ -179,6 +199,7 @@ def run_episode(
     grasp_turn: str = "mesh",
     turn_mistakes: float = 0.0,
     turn_first: bool = False,
+    top_mistakes: float = 0.0,
 ) -> Demo:
     """Reset to ``seed``, run the expert to its end or the step limit, and record everything.
 
@@ -190,12 +211,21 @@ def run_episode(
     out. ``grasp_turn`` is Sort's rule for the yaw it grasps at (experts.GRASP_TURNS). With
     ``turn_mistakes`` (a probability) Sort's first approach turns the hand short and turns the
     rest above the object; the short approach is left out as a miss is. With ``turn_first``
-    Sort's expert turns to its grasp yaw in place before it moves over the object.
+    Sort's expert turns to its grasp yaw in place before it moves over the object. With
+    ``top_mistakes`` (a probability) Sort's first descent comes down off the centre, one
+    finger onto the object's top, and rises when it rests there; only the rise is learnt.
     """
     episode = task_env.reset(seed)
     recorder = EpisodeRecorder(task_env)
     short_turn = draw_short_turn(seed, turn_mistakes)
-    expert = make_expert(task_env, draw_miss(seed, mistakes), grasp_turn, short_turn, turn_first)
+    expert = make_expert(
+        task_env,
+        draw_miss(seed, mistakes),
+        grasp_turn,
+        short_turn,
+        turn_first,
+        draw_top_landing(seed, top_mistakes),
+    )
     noise = ActionNoise(action_noise, seed) if action_noise > 0 else None
     obs = task_env.last_obs
     for step, action in enumerate(expert.actions()):
@@ -207,6 +237,6 @@ def run_episode(
         recorder.act(action, reward)
         if noise is not None:
             recorder.executed(executed)
-        if mistakes > 0 or turn_mistakes > 0:
+        if mistakes > 0 or turn_mistakes > 0 or top_mistakes > 0:
             recorder.imitate(expert.imitate)
     return Demo(episode=episode, success=task_env.success(), arrays=recorder.arrays())

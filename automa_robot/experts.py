@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -252,6 +253,20 @@ GRASP_SYMMETRY = {"can": 0.0, "milk": np.pi / 2, "bread": np.pi / 2, "cereal": n
 MIN_SHORT_TURN = np.radians(20.0)
 
 
+# Half the open hand's span between its finger pads: a finger comes down on an object's top
+# when the hand's centre is nearer the object's centre than this less the object's half width.
+FINGER_REACH_M = 0.04
+
+
+@dataclass(frozen=True)
+class TopLanding:
+    """A deliberate first descent that lands one finger on the object's top."""
+
+    side: float  # +1 or -1: which way along the closing axis the hand is off the centre
+    overshoot_m: float  # how far inside the object's edge the finger comes down
+    turn_error: float  # radians off the grasp yaw, for an object the grasp must turn for
+
+
 class SortExpert(WaypointExpert):
     """Pick the named object top-down across its narrow side, carry it high, drop it in place."""
 
@@ -264,6 +279,7 @@ class SortExpert(WaypointExpert):
         grasp_turn: str = "mesh",
         short_turn: float | None = None,
         turn_first: bool = False,
+        top_landing: TopLanding | None = None,
     ) -> None:
         super().__init__(task_env)
         if grasp_turn not in GRASP_TURNS:
@@ -282,6 +298,7 @@ class SortExpert(WaypointExpert):
         # sees the object whole; otherwise the hand turns while it moves off, and a policy
         # that turns too little there moves on with its turn unfinished.
         self.turn_first = turn_first
+        self.top_landing = top_landing
         self.target = self.env.target_index
         self.name = SORT_OBJECTS[self.target]
         self.obj = self.env.objects[self.target]
@@ -295,7 +312,7 @@ class SortExpert(WaypointExpert):
         """The yaw to close at across the object's narrow side, the one nearest ``near``
         (default: home), by the expert's grasp-turn rule."""
         reference = self.home_yaw if near is None else near
-        period = np.pi if self.grasp_turn == "mesh" else GRASP_SYMMETRY.get(self.name, np.pi)
+        period = self.grasp_period()
         if period == 0.0:
             return reference
         # The mesh geoms are rotated inside their bodies, so read the geom's own frame.
@@ -304,6 +321,10 @@ class SortExpert(WaypointExpert):
         narrow_axis = rot[:, 0] if ex <= ey else rot[:, 1]
         yaw = np.arctan2(narrow_axis[1], narrow_axis[0])
         return reference + wrap_period(yaw - reference, period)
+
+    def grasp_period(self) -> float:
+        """The turn after which the object grasps the same, by the expert's grasp-turn rule."""
+        return np.pi if self.grasp_turn == "mesh" else GRASP_SYMMETRY.get(self.name, np.pi)
 
     def short_yaw(self) -> float | None:
         """The yaw of a deliberately short first turn, or None when there is none to make."""
@@ -332,6 +353,39 @@ class SortExpert(WaypointExpert):
         pulled = goal.copy()
         pulled[:2] = self.base[:2] + offset * REACH / distance
         return pulled
+
+    def land_on_top(self, landing: TopLanding) -> Iterator[Action]:
+        """Come down off the centre, one finger onto the object's top, and rise from there.
+
+        A cloned policy that reads the hand as above the object when it is a few centimetres
+        beside it, or turned short of the cereal box's narrow side, comes down so and pushes
+        on until the object falls over. Only the rise is learnt: the way back from resting
+        on the top, which the expert's own grasps never show.
+        """
+        self.imitate = False
+        self.grip = OPEN
+        pos = self.env.object_pos(self.target)
+        turn_error = landing.turn_error if self.grasp_period() == np.pi else 0.0
+        yaw = self.grasp_yaw() + turn_error
+        box = self.task_env.named_object_box()
+        closing = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+        half_width = float(np.abs(box.rotation.T @ closing) @ box.half_extents)
+        along = max(FINGER_REACH_M - half_width, 0.0) + landing.overshoot_m
+        spot = pos[:2] + landing.side * along * closing[:2]
+        if self.turn_first:
+            yield from self.turn(self.eef_pos(), yaw)
+        yield from self.move(np.array([spot[0], spot[1], SAFE_Z]), yaw, tol=0.015)
+        yield from self.move(
+            np.array([spot[0], spot[1], self.grip_height(pos)]),
+            yaw,
+            tol=0.007,
+            max_steps=60,
+            stall_m=0.0015,
+        )
+        self.imitate = True
+        up = self.eef_pos()
+        up[2] = SAFE_Z
+        yield from self.move(up, yaw, tol=0.02, max_steps=60)
 
     def pick(self, short_yaw: float | None = None) -> Iterator[Action]:
         """Grasp the object and raise it to the travel height, retrying a miss.
@@ -381,6 +435,8 @@ class SortExpert(WaypointExpert):
             yield from self.miss_grasp(pos[:2] + self.misgrasp, top + 0.02, SAFE_Z, miss_yaw, 12)
             # The approach after the miss turns the rest on its way, and that is learnt.
             short_yaw = None
+        if self.top_landing is not None:
+            yield from self.land_on_top(self.top_landing)
         yield from self.pick(short_yaw)
         yaw = self._current_yaw()
         goal = self.within_reach(self.env.target_bin_pos())
@@ -399,6 +455,7 @@ def make_expert(
     grasp_turn: str = "mesh",
     short_turn: float | None = None,
     turn_first: bool = False,
+    top_landing: TopLanding | None = None,
 ) -> WaypointExpert:
     """The scripted expert for ``task_env``'s task, set up for its current episode.
 
@@ -406,10 +463,13 @@ def make_expert(
     that far beside the bottom one, and Lift's and Sort's go down that far beside the object.
     ``grasp_turn`` is Sort's rule for the yaw it grasps at (GRASP_TURNS); ``short_turn`` the
     share of its turn Sort's first approach makes on purpose (SortExpert.pick); with
-    ``turn_first`` Sort's expert turns to its grasp yaw in place before it moves.
+    ``turn_first`` Sort's expert turns to its grasp yaw in place before it moves; with
+    ``top_landing`` its first descent lands one finger on the object's top (land_on_top).
     """
     if task_env.spec.family == "sort":
-        return SortExpert(task_env, miss, grasp_turn, short_turn, turn_first)
-    if short_turn is not None or turn_first:
-        raise ValueError("a short turn or a turn first applies to the sort tasks, which turn")
+        return SortExpert(task_env, miss, grasp_turn, short_turn, turn_first, top_landing)
+    if short_turn is not None or turn_first or top_landing is not None:
+        raise ValueError(
+            "a short turn, a turn first or a landing on the top applies to the sort tasks"
+        )
     return CubeExpert(task_env, miss)

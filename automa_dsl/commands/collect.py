@@ -74,6 +74,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "starts, before it moves over the object; by default it turns while it moves off",
     )
     parser.add_argument(
+        "--top-mistakes",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="sort tasks: share of demos whose expert first comes down 0.3-1.5 cm inside the "
+        "object's edge, one finger onto its top (half of them turned 25-50 degrees wrong where "
+        "the grasp must turn), and rises when it rests there; training learns the rise, not "
+        "the descent (default 0)",
+    )
+    parser.add_argument(
         "--dagger",
         type=Path,
         metavar="CKPT",
@@ -126,6 +136,7 @@ def run(args: argparse.Namespace) -> int:
             grasp_turn=args.grasp_turn,
             turn_mistakes=args.turn_mistakes,
             turn_first=args.turn_first,
+            top_mistakes=args.top_mistakes,
             dagger=args.dagger,
             expert_share=args.expert_share,
         )

@@ -85,6 +85,12 @@ def run_info(args: argparse.Namespace) -> int:
             "first comes above the object turned short, then turns the rest; training skips "
             "the short approach (`labels/imitate`)"
         )
+    if summary.get("top_mistakes"):
+        print(
+            f"  collected with top mistakes {summary['top_mistakes']:g}: that share of demos "
+            "first comes down off the centre onto the object's top, then rises; training "
+            "skips the descent (`labels/imitate`)"
+        )
     if summary.get("turn_first"):
         print("  expert turns first: to its grasp yaw in place, before it moves over the object")
     if summary["grasp_turn"] != "mesh":

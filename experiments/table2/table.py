@@ -59,6 +59,7 @@ DEMO_SUFFIXES = (
     "-300demos-mistakes50-stopclose-needed-turnshort",
     "-300demos-mistakes50-stopclose-needed-turnfirst",
     "-600demos-mistakes50-stopclose-needed-turnfirst",
+    "-300demos-mistakes50-stopclose-needed-turnfirst-top50",
     "-600demos-mistakes50",
     "-900demos-mistakes50",
 )
@@ -112,6 +113,9 @@ EXPERTS = {
     ),
     "-600demos-mistakes50-stopclose-needed-turnfirst": (
         f"{STOP_CLOSE}, --grasp-turn needed, --turn-first, the 300-demo set's scenes and 300 more"
+    ),
+    "-300demos-mistakes50-stopclose-needed-turnfirst-top50": (
+        f"{STOP_CLOSE}, --grasp-turn needed, --turn-first, --top-mistakes 0.5"
     ),
 }
 # Image size of a collection, where it is not 128 px.
@@ -213,6 +217,12 @@ VARIANTS = {
         "1 + abs(label) (action_magnitude.toml)"
     ),
 }
+# The Offset runs with the misses' steps kept for every module but the controller.
+for _seed in ("", "-seed1"):
+    VARIANTS[f"-6k-chunk10-offset-missmodules{_seed}"] = (
+        f"{VARIANTS['-6k-chunk10-offset']}, the misses' steps kept for the modules "
+        "(mistake_modules.toml)" + (", training seed 1" if _seed else "")
+    )
 # The grown runs are the Offset run started from a trained Sort policy: the 300-demo one
 # (training seed 0) or the 600-demo one (training seed 1).
 for _grown, _parent in (("-grown", "300-demo"), ("-grown600", "600-demo training-seed-1")):
