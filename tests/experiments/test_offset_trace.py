@@ -1,0 +1,53 @@
+"""The offset-trace script's grouping and summary (the rollouts themselves need a checkpoint)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPTS = ROOT / "experiments/table2"
+
+
+@pytest.fixture()
+def trace(monkeypatch: pytest.MonkeyPatch) -> ModuleType:
+    monkeypatch.syspath_prepend(str(SCRIPTS))
+    spec = importlib.util.spec_from_file_location("offset_trace", SCRIPTS / "offset_trace.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_steps_are_grouped_by_where_the_hand_is(trace: ModuleType) -> None:
+    # Offsets are the object minus the hand: a hand above the object has a negative z.
+    assert trace.group_of(np.array([0.005, 0.0, -0.08])) == "low, over it"
+    assert trace.group_of(np.array([0.02, 0.02, -0.08])) == "low, beside it"
+    assert trace.group_of(np.array([0.0, 0.0, -0.2])) == "high"
+    assert trace.group_of(np.array([0.0, 0.0, 0.02])) == "high", "below the centre: holding it"
+
+
+def test_the_summary_gives_the_error_and_the_share_read(trace: ModuleType) -> None:
+    low_beside = "low, beside it"
+    rows = [
+        {
+            "success_here": False,
+            "errors_cm": {"low, over it": [], low_beside: [3.0, 1.0], "high": [0.5]},
+            "shares": {"low, over it": [], low_beside: [0.0, 0.5], "high": []},
+        },
+        {
+            "success_here": True,
+            "errors_cm": {"low, over it": [0.2], low_beside: [], "high": [0.4]},
+            "shares": {"low, over it": [], low_beside: [], "high": [1.0]},
+        },
+    ]
+    failed, succeeded = trace.summarise(rows)
+    assert failed.startswith("failed here (1 trials): ")
+    assert "low, beside it: 2 steps, 2.00 cm off, share read 0.25" in failed
+    assert "high: 1 steps, 0.50 cm off" in failed and "low, over it" not in failed
+    assert succeeded.startswith("succeeded here (1 trials): low, over it: 1 steps, 0.20 cm off")
+    assert "high: 1 steps, 0.40 cm off, share read 1.00" in succeeded
