@@ -179,6 +179,8 @@ class RunConfig:
             del data["data"]["input_noise"]
         if data["data"]["images"] == "auto":
             del data["data"]["images"]
+        if data["data"]["mistake_steps"] == "skip":
+            del data["data"]["mistake_steps"]
         return data
 
 

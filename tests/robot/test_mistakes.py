@@ -14,7 +14,7 @@ from automa_robot.collect import CollectConfig, collect
 from automa_robot.dataset import DatasetError
 from automa_robot.episode import MISS_RANGE_M, draw_miss
 from automa_robot.policy_data import DemoRecord, RobotSource
-from automa_robot.policy_train import DataConfig
+from automa_robot.policy_train import DataConfig, config_from_dict
 from compiler.batch import make_batch
 from compiler.config import ConfigError, ModelConfig
 from compiler.losses import compute_losses
@@ -125,6 +125,10 @@ def test_modules_learn_from_the_miss_and_the_controller_does_not(missed_stack: P
     assert torch.isclose(compute_losses(plan, output, batch).action, before)
     with pytest.raises(ConfigError, match="mistake_steps must be one of skip, modules"):
         DataConfig(mistake_steps="all")
+    # Left out of the saved config at "skip", so earlier runs' digests do not change.
+    assert "mistake_steps" not in config_from_dict({}).to_dict()["data"]
+    kept = config_from_dict({"data": {"mistake_steps": "modules"}})
+    assert config_from_dict(kept.to_dict()) == kept
 
 
 @pytest.fixture(scope="module", params=["lift", "sort"])
