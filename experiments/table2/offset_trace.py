@@ -8,6 +8,8 @@ demos hold few states where the hand goes down beside the object. This runs the 
 again on the first N failed and the first N successful trials of an evaluation log (the same
 episode seeds) and, at every step, compares the module's reading with the truth (the named
 object's position minus the hand's). Steps are grouped by where the hand is:
+- *held*: the object is in the hand;
+- *fallen*: the object has tilted more than 45 degrees from how it stood (knocked over);
 - *low, over it*: within 12 cm above the object's centre and within 1.5 cm of it across;
 - *low, beside it*: as low, and 1.5 cm or more beside it across, where a grasp fails;
 - *high*: anywhere else.
@@ -29,7 +31,7 @@ from target_offset import DECIMETRES_PER_METRE
 
 LOW_M = 0.12  # the hand this near above the object's centre is going down to it
 BESIDE_M = 0.015  # and this far off it across is where the fingers land on its top
-GROUPS = ("low, over it", "low, beside it", "high")
+GROUPS = ("low, over it", "low, beside it", "high", "held", "fallen")
 
 
 def offset_module(policy: Any) -> str:
@@ -40,8 +42,15 @@ def offset_module(policy: Any) -> str:
     sys.exit("offset_trace.py: the policy has no module labelled field(target_offset)")
 
 
-def group_of(truth_m: np.ndarray) -> str:
-    """Which group a step falls in, by the true object-minus-hand offset in metres."""
+def group_of(truth_m: np.ndarray, held: bool = False, tilt_deg: float = 0.0) -> str:
+    """Which group a step falls in: by whether the object is held or fallen, else by the true
+    object-minus-hand offset in metres."""
+    from automa_robot.stages import TIPPED_DEG
+
+    if held:
+        return "held"
+    if tilt_deg > TIPPED_DEG:
+        return "fallen"
     if not -LOW_M <= truth_m[2] <= 0.0:
         return "high"
     return "low, beside it" if np.hypot(*truth_m[:2]) >= BESIDE_M else "low, over it"
@@ -49,8 +58,11 @@ def group_of(truth_m: np.ndarray) -> str:
 
 def trace_trial(policy: Any, task_env: Any, seed: int) -> dict[str, Any]:
     """One rollout on ``seed``: per group, the horizontal errors and the share read."""
+    from automa_robot.stages import tilt_deg
+
     episode = task_env.reset(seed)
     policy.reset()
+    start = task_env.named_object_box().rotation
     module = offset_module(policy)
     env = task_env.env
     robot = env.robots[0]
@@ -62,7 +74,8 @@ def trace_trial(policy: Any, task_env: Any, seed: int) -> dict[str, Any]:
         action, extras = policy.act(task_env.last_obs, episode.instruction, task_env, True)
         read_m = np.asarray(extras["vectors"][module]) / DECIMETRES_PER_METRE
         truth_m = env.object_pos(env.target_index) - np.asarray(env.sim.data.site_xpos[site])
-        name = group_of(truth_m)
+        tilt = tilt_deg(start, task_env.named_object_box())
+        name = group_of(truth_m, task_env.named_object_held(), tilt)
         errors[name].append(float(np.hypot(*(read_m[:2] - truth_m[:2])) * 100.0))
         across = float(np.hypot(*truth_m[:2]))
         if across >= BESIDE_M:
@@ -89,8 +102,8 @@ def summarise(rows: list[dict[str, Any]]) -> list[str]:
             continue
         parts = []
         for name in GROUPS:
-            errors = [e for r in group for e in r["errors_cm"][name]]
-            shares = [s for r in group for s in r["shares"][name]]
+            errors = [e for r in group for e in r["errors_cm"].get(name, [])]
+            shares = [s for r in group for s in r["shares"].get(name, [])]
             if not errors:
                 continue
             share = f", share read {np.mean(shares):.2f}" if shares else ""

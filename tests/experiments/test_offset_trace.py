@@ -28,7 +28,10 @@ def test_steps_are_grouped_by_where_the_hand_is(trace: ModuleType) -> None:
     assert trace.group_of(np.array([0.005, 0.0, -0.08])) == "low, over it"
     assert trace.group_of(np.array([0.02, 0.02, -0.08])) == "low, beside it"
     assert trace.group_of(np.array([0.0, 0.0, -0.2])) == "high"
-    assert trace.group_of(np.array([0.0, 0.0, 0.02])) == "high", "below the centre: holding it"
+    assert trace.group_of(np.array([0.0, 0.0, 0.02])) == "high", "below the object's centre"
+    assert trace.group_of(np.array([0.0, 0.0, -0.05]), held=True) == "held"
+    assert trace.group_of(np.array([0.02, 0.02, -0.05]), tilt_deg=80.0) == "fallen"
+    assert trace.group_of(np.array([0.02, 0.02, -0.05]), tilt_deg=20.0) == "low, beside it"
 
 
 def test_the_summary_gives_the_error_and_the_share_read(trace: ModuleType) -> None:
