@@ -1,6 +1,7 @@
 """How far off a Sort policy's Offset module reads in closed loop, by where the hand is.
 
     python experiments/table2/offset_trace.py CKPT EVAL_LOG OUT.json [--trials N]
+    python experiments/table2/offset_trace.py --summarise OUT.json
 
 Offset (`field(target_offset)`, from target_offset.py) says where the named object is from
 the hand, in decimetres. Held out on the demos it is a few millimetres off per axis, but the
@@ -16,12 +17,14 @@ object's position minus the hand's). Steps are grouped by where the hand is:
 For each group it prints the steps, the mean horizontal error (cm) and the mean share of the
 true horizontal offset the reading gives (1 reads it whole, 0 reads the hand as over it).
 A rollout here is not the evaluation's own step for step (another process, another thread
-count), so the rows are grouped by what happened here.
+count), so the rows are grouped by what happened here. `--summarise` prints the summary of a
+trace written before.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from typing import Any
 
@@ -114,6 +117,13 @@ def summarise(rows: list[dict[str, Any]]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     """Trace the trials, write OUT.json atomically and print the summary."""
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) == 2 and argv[0] == "--summarise":
+        with open(argv[1]) as handle:
+            rows = json.load(handle)["trials"]
+        for line in summarise(rows):
+            print(line)
+        return 0
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoint")
     parser.add_argument("eval_log")
