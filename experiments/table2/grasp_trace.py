@@ -179,6 +179,12 @@ def logged_trials(eval_log: str) -> list[dict[str, Any]]:
         return [json.loads(line) for line in handle if line.strip()]
 
 
+def failed_then_solved(logged: list[dict[str, Any]], trials: int) -> list[int]:
+    """The seeds of the first ``trials`` failed and then the first ``trials`` solved trials."""
+    seeds = [t["seed"] for t in logged if not t["success"]][:trials]
+    return seeds + [t["seed"] for t in logged if t["success"]][:trials]
+
+
 def main(argv: list[str] | None = None) -> int:
     """Trace the trials, write OUT.json atomically and print the summary."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -187,9 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("out")
     parser.add_argument("--trials", type=int, default=16, help="failures and successes each")
     args = parser.parse_args(argv)
-    logged = logged_trials(args.eval_log)
-    seeds = [t["seed"] for t in logged if not t["success"]][: args.trials]
-    seeds += [t["seed"] for t in logged if t["success"]][: args.trials]
+    seeds = failed_then_solved(logged_trials(args.eval_log), args.trials)
     rows = rerun(args.checkpoint, seeds, args.out, trace_trial)
     for line in summarise(rows):
         print(line)

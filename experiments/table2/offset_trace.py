@@ -29,7 +29,7 @@ import sys
 from typing import Any
 
 import numpy as np
-from grasp_trace import logged_trials, rerun
+from grasp_trace import failed_then_solved, logged_trials, rerun
 from target_offset import DECIMETRES_PER_METRE
 
 LOW_M = 0.12  # the hand this near above the object's centre is going down to it
@@ -130,9 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("out")
     parser.add_argument("--trials", type=int, default=8, help="failures and successes each")
     args = parser.parse_args(argv)
-    logged = logged_trials(args.eval_log)
-    seeds = [t["seed"] for t in logged if not t["success"]][: args.trials]
-    seeds += [t["seed"] for t in logged if t["success"]][: args.trials]
+    seeds = failed_then_solved(logged_trials(args.eval_log), args.trials)
     rows = rerun(args.checkpoint, seeds, args.out, trace_trial)
     for line in summarise(rows):
         print(line)

@@ -99,3 +99,11 @@ def test_summary_adds_the_yaw_read_at_the_cereal_closes(trace: ModuleType) -> No
     row["first_close"]["yaw_read_deg"] = -4.0
     (failed,) = trace.summarise([row])
     assert failed.endswith("cereal turns +78; the yaw read at those closes -4")
+
+
+def test_the_traced_seeds_are_the_first_failures_then_the_first_successes(
+    trace: ModuleType,
+) -> None:
+    logged = [{"seed": seed, "success": seed % 3 == 0} for seed in range(10)]
+    assert trace.failed_then_solved(logged, 2) == [1, 2, 0, 3]
+    assert trace.failed_then_solved(logged, 10) == [1, 2, 4, 5, 7, 8, 0, 3, 6, 9]

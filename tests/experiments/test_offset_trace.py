@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 from pathlib import Path
 from types import ModuleType
 
@@ -54,3 +55,17 @@ def test_the_summary_gives_the_error_and_the_share_read(trace: ModuleType) -> No
     assert "high: 1 steps, 0.50 cm off" in failed and "low, over it" not in failed
     assert succeeded.startswith("succeeded here (1 trials): low, over it: 1 steps, 0.20 cm off")
     assert "high: 1 steps, 0.40 cm off, share read 1.00" in succeeded
+
+
+def test_a_written_trace_is_summarised_again(
+    trace: ModuleType, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    row = {
+        "success_here": True,
+        "errors_cm": {"low, over it": [0.5]},
+        "shares": {},
+    }
+    written = tmp_path / "trace.json"
+    written.write_text(json.dumps({"checkpoint": "x.ckpt", "trials": [row]}))
+    assert trace.main(["--summarise", str(written)]) == 0
+    assert capsys.readouterr().out == trace.summarise([row])[0] + "\n"
