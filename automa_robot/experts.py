@@ -254,7 +254,8 @@ MIN_SHORT_TURN = np.radians(20.0)
 
 
 # Half the open hand's span between its finger pads: a finger comes down on an object's top
-# when the hand's centre is nearer the object's centre than this less the object's half width.
+# when the hand's centre is farther than this, less the object's half width, from the
+# object's centre along the closing axis (and not so far that the finger passes the top).
 FINGER_REACH_M = 0.04
 
 
