@@ -46,8 +46,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=0.0,
         metavar="P",
         help="share of demos whose expert first misses 3-7 cm beside its target and then "
-        "recovers (stack tasks: the placement; lift and sort tasks: the grasp); training "
-        "learns the recovery, not the miss (default 0)",
+        "recovers (stack tasks: the placement; lift and sort tasks: the grasp); the "
+        "controller learns the recovery, not the miss, and with data.mistake_steps = "
+        '"modules" the other modules learn from the miss too (default 0)',
     )
     parser.add_argument(
         "--grasp-turn",
@@ -65,7 +66,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="P",
         help="sort tasks: share of demos whose expert first comes above the object with the "
         "hand turned short of the grasp (0-60%% of the turn) and turns the rest there; "
-        "training learns the turn in place, not the short approach (default 0)",
+        "the controller learns the turn in place, not the short approach (default 0)",
     )
     parser.add_argument(
         "--turn-first",
@@ -80,8 +81,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="P",
         help="sort tasks: share of demos whose expert first comes down 0.3-1.5 cm inside the "
         "object's edge, one finger onto its top (half of them turned 25-50 degrees wrong where "
-        "the grasp must turn), and rises when it rests there; training learns the rise, not "
-        "the descent (default 0)",
+        "the grasp must turn), and rises when it rests there; the controller learns the "
+        'rise, not the descent. Trained with data.mistake_steps = "modules", 300 Sort '
+        "demos collected with 0.5 reached 33 of 100 trials, against 68 without either "
+        "(see the README) (default 0)",
     )
     parser.add_argument(
         "--dagger",
