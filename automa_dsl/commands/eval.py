@@ -90,11 +90,16 @@ def run(args: argparse.Namespace) -> int:
     if not math.isfinite(decay):
         raise CommandError(f"--ensemble-decay must be a finite number, got {args.ensemble_decay}")
     average_with = tuple(args.average_with)
-    if args.checkpoint in average_with:
-        raise CommandError(
-            f"--average-with {args.checkpoint} is the policy being evaluated; average it with "
-            "other checkpoints"
-        )
+    # Compared by the file each names, not by spelling: `run/latest.ckpt` and
+    # `./run/latest.ckpt` are one policy, and averaging one with itself only weights it twice.
+    named = {Path(args.checkpoint).resolve(): "the policy being evaluated"}
+    for partner in average_with:
+        resolved = Path(partner).resolve()
+        if resolved in named:
+            raise CommandError(
+                f"--average-with {partner} is {named[resolved]}; average it with other checkpoints"
+            )
+        named[resolved] = "given twice"
     try:
         policy = load_policy(args.checkpoint, average_with)
     except PolicyError as error:

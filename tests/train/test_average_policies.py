@@ -91,6 +91,14 @@ def test_eval_refuses_policies_that_cannot_be_averaged(
     assert status == 2
     assert "predicts 1 step of 7 action values at a time" in error
     assert "Traceback" not in error and len(error.strip().splitlines()) == 1
-    status = automa("eval", first, "--average-with", first, "--trials", "1")
+    # The same file spelt another way is still the policy being evaluated.
+    same_file = str(runs["first"].parent / "." / runs["first"].name)
+    status = automa("eval", first, "--average-with", same_file, "--trials", "1")
     assert status == 2
     assert "is the policy being evaluated" in capsys.readouterr().err
+    status = automa(
+        "eval", first, "--average-with", str(runs["second"]), "--average-with",
+        str(runs["second"]), "--trials", "1",
+    )  # fmt: skip
+    assert status == 2
+    assert "is given twice" in capsys.readouterr().err
