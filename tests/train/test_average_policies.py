@@ -92,7 +92,9 @@ def test_eval_refuses_policies_that_cannot_be_averaged(
     assert "predicts 1 step of 7 action values at a time" in error
     assert "Traceback" not in error and len(error.strip().splitlines()) == 1
     # The same file spelt another way is still the policy being evaluated.
-    same_file = str(runs["first"].parent / "." / runs["first"].name)
+    folder = runs["first"].parent
+    same_file = str(folder / ".." / folder.name / runs["first"].name)
+    assert same_file != first
     status = automa("eval", first, "--average-with", same_file, "--trials", "1")
     assert status == 2
     assert "is the policy being evaluated" in capsys.readouterr().err
