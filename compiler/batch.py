@@ -257,7 +257,7 @@ def make_batch(plan: Plan, demos: Demos, rows: list[int] | np.ndarray) -> Batch:
                 len(rows), -1
             )
             if demos.action_present is not None:
-                present = np.asarray(demos.action_present, dtype=bool)[rows].tolist()
+                present = demos.action_present[rows].tolist()
         else:  # vector: always a field
             label = head.supervision
             assert isinstance(label, FieldLabel)
