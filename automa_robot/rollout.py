@@ -206,28 +206,44 @@ class Policy:
     def act(
         self, obs: dict[str, Any], instruction: str, task_env: Any, attention: bool = False
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """(action in the env's units, extras: attention maps, points, categories, vectors)."""
+        """(action in the env's units, extras: attention maps, points, categories, vectors,
+        and for an averaged policy each partner's readings)."""
         chunk, output = self.chunk(obs, instruction, task_env, attention)
+        partner_readings: list[dict[str, Any]] = []
         if self.partners:
-            chunks = [chunk, *(p.chunk(obs, instruction, task_env)[0] for p in self.partners)]
+            chunks = [chunk]
+            for partner in self.partners:
+                partner_chunk, partner_output = partner.chunk(obs, instruction, task_env, attention)
+                chunks.append(partner_chunk)
+                if attention:
+                    partner_readings.append(partner.readings(partner_output))
             chunk = np.mean(chunks, axis=0)
         action = np.clip(self.ensemble.step(chunk), -1.0, 1.0).astype(np.float32)
-        extras: dict[str, Any] = {}
-        if attention and self.kind != "image-bc":
-            extras["attention"] = {m: self.attention_map(output, m) for m in self.localisers}
-            extras["points"] = {
+        extras = self.readings(output) if attention else {}
+        if partner_readings:
+            # Each averaged policy attends on its own, so the video draws every one of them.
+            extras["partners"] = partner_readings
+        return action, extras
+
+    def readings(self, output: Any) -> dict[str, Any]:
+        """What this policy's modules read in one step: attention, points, categories, vectors."""
+        if self.kind == "image-bc":
+            return {}
+        return {
+            "attention": {m: self.attention_map(output, m) for m in self.localisers},
+            "points": {
                 m: output.predictions[m][0].numpy().tolist()
                 for m in self.localisers
                 if m in output.predictions
-            }
+            },
             # What each category module reads now, to tell in a trace which cue misled CTRL.
-            extras["categories"] = {
+            "categories": {
                 head.module: head.classes[int(output.predictions[head.module][0].argmax())]
                 for head in self.plan.heads
                 if head.type == "category" and head.module in output.predictions
-            }
-            extras["vectors"] = self.vector_readings(output)
-        return action, extras
+            },
+            "vectors": self.vector_readings(output),
+        }
 
     def chunk(
         self, obs: dict[str, Any], instruction: str, task_env: Any, attention: bool = False
@@ -263,7 +279,25 @@ class Policy:
     def video_frame(
         self, obs: dict[str, Any], extras: dict[str, Any], caption: str | None = None
     ) -> np.ndarray | None:
-        """Each camera the policy reads, side by side, with the localisers that attend to it."""
+        """Each camera the policy reads, side by side, with the localisers that attend to it;
+        an averaged policy adds the panels of every policy it averages with."""
+        panels = self.panels(obs, extras)
+        given = extras.get("partners") or []
+        for index, partner in enumerate(self.partners):
+            # Without readings (the closing frames) a partner still gets its panels, so that
+            # every frame of a video has the same size.
+            panels += partner.panels(obs, given[index] if index < len(given) else {})
+        if not panels:
+            return None
+        height = max(panel.shape[0] for panel in panels)
+        panels = [
+            np.pad(p, ((0, height - p.shape[0]), (0, 0), (0, 0)), constant_values=255)
+            for p in panels
+        ]
+        return with_caption(np.concatenate(panels, axis=1), caption)
+
+    def panels(self, obs: dict[str, Any], extras: dict[str, Any]) -> list[np.ndarray]:
+        """One picture per camera this policy reads, its localisers drawn on it."""
         panels = []
         for item in self.plan.inputs:
             key = self.bindings.get(item.name)
@@ -275,14 +309,7 @@ class Policy:
                 for part in ("attention", "points")
             }
             panels.append(draw_attention(obs[key], shown))
-        if not panels:
-            return None
-        height = max(panel.shape[0] for panel in panels)
-        panels = [
-            np.pad(p, ((0, height - p.shape[0]), (0, 0), (0, 0)), constant_values=255)
-            for p in panels
-        ]
-        return with_caption(np.concatenate(panels, axis=1), caption)
+        return panels
 
     def attention_map(self, output: Any, module: str) -> np.ndarray | None:
         """A localiser's attention over its image's patches (mean over heads), rows x cols."""

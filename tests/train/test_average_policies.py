@@ -57,6 +57,38 @@ def test_an_averaged_policy_acts_on_the_mean_of_the_chunks(runs: dict[str, Path]
     assert np.allclose(action, expected, atol=1e-5)
 
 
+def test_an_averaged_policy_draws_every_policys_attention(runs: dict[str, Path]) -> None:
+    from automa_robot.rollout import Policy, load_policy
+    from automa_robot.tasks import TaskEnv
+
+    second = Policy.load(runs["second"])
+    alone = Policy.load(runs["first"])
+    averaged = load_policy(str(runs["first"]), (str(runs["second"]),))
+    task_env = TaskEnv("lift", "Panda", 128, "agentview")
+    try:
+        episode = task_env.reset(11)
+        obs, instruction = task_env.last_obs, episode.instruction
+        _, own = second.act(obs, instruction, task_env, attention=True)
+        _, extras = averaged.act(obs, instruction, task_env, attention=True)
+        _, single = alone.act(obs, instruction, task_env, attention=True)
+        frame = averaged.video_frame(obs, extras)
+        closing = averaged.video_frame(obs, {})
+        single_frame = alone.video_frame(obs, single)
+    finally:
+        task_env.close()
+    (partner,) = extras["partners"]
+    assert set(partner["attention"]) == {"RedLoc"}
+    assert np.allclose(partner["attention"]["RedLoc"], own["attention"]["RedLoc"])
+    assert np.allclose(partner["points"]["RedLoc"], own["points"]["RedLoc"])
+    assert frame is not None and closing is not None and single_frame is not None
+    # One panel per policy, and the closing frames (no readings) keep the video's size.
+    assert frame.shape[1] == 2 * single_frame.shape[1]
+    assert closing.shape == frame.shape
+    width = single_frame.shape[1]
+    assert np.array_equal(frame[:, :width], single_frame)
+    assert not np.array_equal(frame[:, width:], closing[:, width:]), "no attention drawn"
+
+
 def test_eval_averages_and_logs_which_policies_ran(
     runs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
