@@ -239,9 +239,9 @@ for _steps in ("12", "24"):
     VARIANTS[f"-{_steps}k-chunk10-offset"] = VARIANTS["-6k-chunk10-offset"].replace(
         "6,000", f"{_steps},000"
     )
-for _steps, _seed in (("12", ""), ("24", ""), ("12", "-seed1")):
-    VARIANTS[f"-{_steps}k-chunk10-offset-missmodules{_seed}"] = VARIANTS[
-        f"-6k-chunk10-offset-missmodules{_seed}"
+for _steps in ("12", "24"):
+    VARIANTS[f"-{_steps}k-chunk10-offset-missmodules"] = VARIANTS[
+        "-6k-chunk10-offset-missmodules"
     ].replace("6,000", f"{_steps},000")
 RETRAINED = "-6k-chunk10-retrained"
 # Evaluations of a trained run with other eval settings (another `--ensemble-decay`, or
