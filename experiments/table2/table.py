@@ -235,14 +235,9 @@ VARIANTS["-6k-chunk10-offset-grown-seed1"] = (
 )
 # The control for the grown runs' budget (their parent's steps and their own, from scratch),
 # and twice that.
-for _steps in ("12", "24"):
-    VARIANTS[f"-{_steps}k-chunk10-offset"] = VARIANTS["-6k-chunk10-offset"].replace(
-        "6,000", f"{_steps},000"
-    )
-for _steps in ("12", "24"):
-    VARIANTS[f"-{_steps}k-chunk10-offset-missmodules"] = VARIANTS[
-        "-6k-chunk10-offset-missmodules"
-    ].replace("6,000", f"{_steps},000")
+for _base in ("-chunk10-offset", "-chunk10-offset-missmodules"):
+    for _steps in ("12", "24"):
+        VARIANTS[f"-{_steps}k{_base}"] = VARIANTS[f"-6k{_base}"].replace("6,000", f"{_steps},000")
 RETRAINED = "-6k-chunk10-retrained"
 # Evaluations of a trained run with other eval settings (another `--ensemble-decay`, or
 # averaged with other runs, below): the run whose training log they show.
