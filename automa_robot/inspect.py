@@ -4,7 +4,9 @@ For every category module: accuracy, beside the majority-class rate that a const
 would get (a module whose labels hold one class scores 100% and shows nothing). For every
 point2d module: pixel error, mean ± sd, in pixels of the image it reads. For every vector
 module labelled with the end-effector pose (`field(robot0_eef_pose)`, or `eef_pos`): the
-position error in cm, mean ± sd, after undoing the normalisation. Computed on the
+position error in cm, mean ± sd, after undoing the normalisation. For every other vector
+module: the mean absolute error per dimension in z-units (`mae`) and, when a recorded field
+labels it, in that field's own units (`mae_field`, with the field's name). Computed on the
 validation demos of the run when the dataset is the one it was trained on, else on every
 demo of the dataset; `load_split` and `predict` serve other per-demo scores too.
 """
@@ -100,6 +102,14 @@ def _is_training_dataset(
     )
 
 
+def field_scale(stats: dict[str, Any], head: Any) -> np.ndarray | None:
+    """The per-dimension std that turns a field-labelled head's z-units into the field's."""
+    key = getattr(head.supervision, "key", None)
+    if key is None or f"field/{key}" not in stats:
+        return None
+    return z_parameters(stats[f"field/{key}"])[1]
+
+
 def predict(loaded: SplitDemos, batch_size: int = 128) -> Iterator[tuple[Any, Any]]:
     """(batch, model output) over the loaded demos in order, without gradients."""
     import torch
@@ -122,6 +132,7 @@ def inspect_policy(
     loaded = load_split(checkpoint, dataset, split)
     policy, plan, records, demos = loaded.policy, loaded.plan, loaded.records, loaded.demos
     sums: dict[str, list[np.ndarray]] = {}
+    field_sums: dict[str, list[np.ndarray]] = {}
     classes: dict[str, list[np.ndarray]] = {}
     for batch, output in predict(loaded, batch_size):
         for head in plan.heads:
@@ -141,6 +152,12 @@ def inspect_policy(
                 value = np.linalg.norm(error[:, :3], axis=-1) * 100.0
             else:
                 value = np.abs(prediction - label).mean(-1)
+                field_stats = field_scale(policy.stats, head)
+                if field_stats is not None:
+                    # The same error in the recorded field's units, which a reader can
+                    # compare with the task (decimetres, radians) where z-units say little.
+                    field_error = np.abs((prediction - label) * field_stats).mean(-1)
+                    field_sums.setdefault(head.module, []).append(field_error)
             sums.setdefault(head.module, []).append(value)
     report: dict[str, Any] = {
         "checkpoint": checkpoint,
@@ -185,7 +202,11 @@ def inspect_policy(
                 "samples": stats["samples"],
             }
         else:
-            report["other"][head.module] = {"mae": stats["mean"], "samples": stats["samples"]}
+            other: dict[str, Any] = {"mae": stats["mean"], "samples": stats["samples"]}
+            if head.module in field_sums:
+                other["field"] = head.supervision.key  # type: ignore[union-attr]
+                other["mae_field"] = float(np.concatenate(field_sums[head.module]).mean())
+            report["other"][head.module] = other
     return report
 
 
@@ -206,5 +227,8 @@ def render(report: dict[str, Any]) -> str:
     for module, value in report["end_effector"].items():
         lines.append(f"  {module:<12} eef       {value['mean_cm']:.2f} ± {value['sd_cm']:.2f} cm")
     for module, value in report["other"].items():
-        lines.append(f"  {module:<12} vector    MAE {value['mae']:.3g} (normalised)")
+        line = f"  {module:<12} vector    MAE {value['mae']:.3g} (normalised)"
+        if "mae_field" in value:
+            line += f", {value['mae_field']:.3g} in the units of {value['field']}"
+        lines.append(line)
     return "\n".join(lines)

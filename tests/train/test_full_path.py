@@ -163,6 +163,57 @@ def test_inspect_reads_only_the_demos_of_its_split(
     assert len(loaded.demos) == len(loaded.records[0].actions)
 
 
+def test_inspect_reports_a_field_vector_in_the_fields_units(
+    lift_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    import h5py
+    import numpy as np
+
+    import automa_robot.inspect as inspect_module
+    from automa_robot.policy_data import z_parameters
+
+    # Lift with one more vector module, labelled by a field that is not the hand's position.
+    text = LIFT.read_text().replace(
+        "  module CTRL ",
+        "  module Quat   : vector(4)     <- EE                  ~ field(eef_quat)\n  module CTRL ",
+    )
+    hierarchy = tmp_path / "lift_quat.hier"
+    hierarchy.write_text(text)
+    out = tmp_path / "run"
+    flags = ("--steps", "3", "--batch-size", "4", "--eval-every", "3", "--save-every", "3")
+    status = automa(
+        "train",
+        str(hierarchy),
+        "--data",
+        str(lift_data),
+        "--out",
+        str(out),
+        "--quiet",
+        *TINY,
+        *flags,
+    )
+    assert status == 0
+    capsys.readouterr()  # training's own summary
+    checkpoint = str(out / "latest.ckpt")
+    assert automa("inspect", checkpoint, "--data", str(lift_data), "--json") == 0
+    quat = json.loads(capsys.readouterr().out)["other"]["Quat"]
+    assert quat["field"] == "eef_quat"
+    # The error in quaternion units, recomputed from the recorded labels in the file.
+    loaded = inspect_module.load_split(checkpoint, str(lift_data), "val")
+    mean, std = z_parameters(loaded.policy.stats["field/eef_quat"])
+    predicted = np.concatenate(
+        [output.predictions["Quat"].numpy() for _, output in inspect_module.predict(loaded)]
+    )
+    with h5py.File(lift_data, "r") as file:
+        recorded = np.asarray(file["data"][loaded.records[0].name]["labels/eef_quat"])
+    expected = np.abs(predicted * std + mean - recorded).mean()
+    assert quat["mae_field"] == pytest.approx(float(expected), rel=1e-4)
+    # z-units and the field's differ unless every std is 1.
+    assert quat["mae_field"] != pytest.approx(quat["mae"], rel=1e-3)
+    assert automa("inspect", checkpoint, "--data", str(lift_data)) == 0
+    assert "in the units of eef_quat" in capsys.readouterr().out
+
+
 def test_inspect_text_shows_the_majority_class_rate() -> None:
     from automa_robot.inspect import render
 
