@@ -234,9 +234,9 @@ VARIANTS["-6k-chunk10-offset-grown-seed1"] = (
     f"{VARIANTS['-6k-chunk10-offset-grown']}, training seed 1"
 )
 # The control for the grown runs' budget (their parent's steps and their own, from scratch),
-# and twice that.
+# and twice and three times that.
 for _base in ("-chunk10-offset", "-chunk10-offset-missmodules"):
-    for _steps in ("12", "24"):
+    for _steps in ("12", "24", "36"):
         VARIANTS[f"-{_steps}k{_base}"] = VARIANTS[f"-6k{_base}"].replace("6,000", f"{_steps},000")
 RETRAINED = "-6k-chunk10-retrained"
 # Evaluations of a trained run with other eval settings (another `--ensemble-decay`, or
