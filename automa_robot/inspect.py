@@ -155,7 +155,7 @@ def inspect_policy(
                 field_stats = field_scale(policy.stats, head)
                 if field_stats is not None:
                     # The same error in the recorded field's units, which a reader can
-                    # compare with the task (decimetres, radians) where z-units say little.
+                    # compare with the task (decimetres for Offset) where z-units say little.
                     field_error = np.abs((prediction - label) * field_stats).mean(-1)
                     field_sums.setdefault(head.module, []).append(field_error)
             sums.setdefault(head.module, []).append(value)
