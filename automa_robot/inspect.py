@@ -102,12 +102,12 @@ def _is_training_dataset(
     )
 
 
-def field_scale(stats: dict[str, Any], head: Any) -> np.ndarray | None:
-    """The per-dimension std that turns a field-labelled head's z-units into the field's."""
+def field_scale(stats: dict[str, Any], head: Any) -> tuple[str, np.ndarray] | None:
+    """(field, per-dimension std) that turns a field-labelled head's z-units into the field's."""
     key = getattr(head.supervision, "key", None)
     if key is None or f"field/{key}" not in stats:
         return None
-    return z_parameters(stats[f"field/{key}"])[1]
+    return key, z_parameters(stats[f"field/{key}"])[1]
 
 
 def predict(loaded: SplitDemos, batch_size: int = 128) -> Iterator[tuple[Any, Any]]:
@@ -134,6 +134,12 @@ def inspect_policy(
     sums: dict[str, list[np.ndarray]] = {}
     field_sums: dict[str, list[np.ndarray]] = {}
     classes: dict[str, list[np.ndarray]] = {}
+    # Looked up once: every batch of a head undoes the same normalisation.
+    scales = {
+        head.module: scale
+        for head in plan.heads
+        if (scale := field_scale(policy.stats, head)) is not None
+    }
     for batch, output in predict(loaded, batch_size):
         for head in plan.heads:
             if head.module not in batch.labels or head.output:
@@ -147,16 +153,14 @@ def inspect_policy(
             elif head.type == "point2d":
                 value = np.linalg.norm(prediction - label, axis=-1)
             elif isinstance(head.supervision, FieldLabel) and head.supervision.key in EEF_FIELDS:
-                mean, std = z_parameters(policy.stats[f"field/{head.supervision.key}"])
-                error = (prediction - label) * std  # the mean cancels
+                error = (prediction - label) * scales[head.module][1]  # the mean cancels
                 value = np.linalg.norm(error[:, :3], axis=-1) * 100.0
             else:
                 value = np.abs(prediction - label).mean(-1)
-                field_stats = field_scale(policy.stats, head)
-                if field_stats is not None:
+                if head.module in scales:
                     # The same error in the recorded field's units, which a reader can
                     # compare with the task (decimetres for Offset) where z-units say little.
-                    field_error = np.abs((prediction - label) * field_stats).mean(-1)
+                    field_error = np.abs((prediction - label) * scales[head.module][1]).mean(-1)
                     field_sums.setdefault(head.module, []).append(field_error)
             sums.setdefault(head.module, []).append(value)
     report: dict[str, Any] = {
@@ -204,7 +208,7 @@ def inspect_policy(
         else:
             other: dict[str, Any] = {"mae": stats["mean"], "samples": stats["samples"]}
             if head.module in field_sums:
-                other["field"] = head.supervision.key  # type: ignore[union-attr]
+                other["field"] = scales[head.module][0]
                 other["mae_field"] = float(np.concatenate(field_sums[head.module]).mean())
             report["other"][head.module] = other
     return report
