@@ -445,11 +445,24 @@ def _errors(scores: dict, unit: str) -> str:
     return ", ".join(cells) or "-"
 
 
+def _vector_errors(scores: dict) -> str:
+    # In the field's own units where the log has them (`mae_field`); older logs and
+    # unlabelled vectors only have z-units, marked so, since a z-unit says little alone.
+    cells = [
+        f"{name} {s['mae_field']:.3f} ({s['field']})"
+        if "mae_field" in s
+        else f"{name} {s['mae']:.3f} (z)"
+        for name, s in scores.items()
+    ]
+    return ", ".join(cells) or "-"
+
+
 def inspect_table() -> str:
     """Table III: each run's modules on its held-out demos, from `automa inspect`."""
     rows = [
-        "| run | task | language modules (accuracy) | localisers (pixel error) | end-effector |",
-        "|---|---|---|---|---|",
+        "| run | task | language modules (accuracy) | localisers (pixel error) | end-effector | "
+        "other modules (mean absolute error) |",
+        "|---|---|---|---|---|---|",
     ]
     for task, run, _, label, _, _ in _labelled_runs():
         report = _read(LOGS / f"inspect_{task}_{run}.json")
@@ -457,7 +470,7 @@ def inspect_table() -> str:
             continue
         rows.append(
             f"| {label} | {task} | {_categories(report)} | {_errors(report['point2d'], 'px')} | "
-            f"{_errors(report['end_effector'], 'cm')} |"
+            f"{_errors(report['end_effector'], 'cm')} | {_vector_errors(report.get('other', {}))} |"
         )
     return "\n".join(rows)
 

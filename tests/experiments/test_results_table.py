@@ -36,6 +36,10 @@ def table(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> ModuleType:
             "category": {"Object": {"accuracy": 1.0, "classes": 1, "majority": 1.0}},
             "point2d": {"RedLoc": {"mean_px": 1.14, "sd_px": 0.84}},
             "end_effector": {"Arm": {"mean_cm": 0.2, "sd_cm": 0.11}},
+            "other": {
+                "Offset": {"mae": 0.083, "mae_field": 0.048, "field": "target_offset"},
+                "Yaw": {"mae": 0.068},
+            },
         },
     }
     for name, content in files.items():
@@ -54,7 +58,8 @@ def test_each_table_has_the_run_labelled_by_its_variant(table: ModuleType) -> No
     )
     assert table.inspect_table().splitlines()[2] == (
         "| AutoMA, action chunks of 10 | lift | Object 100% (one class) | "
-        "RedLoc 1.14 ± 0.84 px | Arm 0.20 ± 0.11 cm |"
+        "RedLoc 1.14 ± 0.84 px | Arm 0.20 ± 0.11 cm | Offset 0.048 (target_offset), "
+        "Yaw 0.068 (z) |"
     )
 
 
