@@ -497,6 +497,18 @@ def _stats(value: np.ndarray) -> Stats:
     )
 
 
+def _field_stats(key: str, value: np.ndarray) -> Stats:
+    """`_stats` of a vector field over its finite rows: a row with a NaN is unlabelled."""
+    value = np.asarray(value, dtype=np.float64).reshape(len(value), -1)
+    labelled = np.isfinite(value).all(axis=1)
+    if not labelled.any():
+        raise PolicyDataError(
+            f"field({key}) has no step without a NaN in the training demos, so the module "
+            "it labels has nothing to learn from; write the field's values, or drop the module"
+        )
+    return _stats(value[labelled])
+
+
 def z_parameters(stats: Stats) -> tuple[np.ndarray, np.ndarray]:
     """(mean, std) as float32 arrays, std floored so a constant dimension stays finite."""
     mean = np.asarray(stats.mean, dtype=np.float32)
@@ -678,7 +690,8 @@ class RobotSource:
                     np.concatenate([r.observations[item.name] for r in records])
                 )
         for key in set(records[0].fields) - pixel_field_keys(self.plan):
-            stats[f"field/{key}"] = _stats(np.concatenate([r.fields[key] for r in records]))
+            values = np.concatenate([r.fields[key] for r in records])
+            stats[f"field/{key}"] = _field_stats(key, values)
         return stats
 
     def training(self) -> Demos:

@@ -263,6 +263,12 @@ def make_batch(plan: Plan, demos: Demos, rows: list[int] | np.ndarray) -> Batch:
             assert isinstance(label, FieldLabel)
             column = resolver._column(demos.fields, label.key, head.module, "fields")
             values = torch.as_tensor(column[rows], dtype=torch.float32).reshape(len(rows), -1)
+            # A step whose field holds a NaN has no label: the module skips it, as a
+            # point2d module skips a frame where its object is hidden.
+            labelled = torch.isfinite(values).all(dim=1)
+            if not bool(labelled.all()):
+                present = labelled.tolist()
+                values = torch.nan_to_num(values, nan=0.0, posinf=0.0, neginf=0.0)
         if values.dim() == 2 and values.shape[1] != head.dim:
             raise DataError(
                 f"`{head.module}` needs labels of width {head.dim}, "
