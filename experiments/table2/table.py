@@ -223,6 +223,17 @@ for _seed in ("", "-seed1"):
         f"{VARIANTS['-6k-chunk10-offset']}, the misses' steps kept for the modules "
         "(mistake_modules.toml)" + (", training seed 1" if _seed else "")
     )
+# Sort-dist's localiser fixes: each demo copied once naming another object, its actions and
+# (with --offset absent) its Offset left unlabelled (query_copies.py); or a ±4 px shift.
+_MISSMODULES = VARIANTS["-6k-chunk10-offset-missmodules"]
+_COPIES = ", + a copy of every demo naming another object, for the modules only (query_copies.py"
+VARIANTS["-6k-chunk10-offset-missmodules-queries"] = f"{_MISSMODULES}{_COPIES} --offset named)"
+VARIANTS["-6k-chunk10-offset-missmodules-queries-absent"] = (
+    f"{_MISSMODULES}{_COPIES} --offset absent, so not for Offset)"
+)
+VARIANTS["-6k-chunk10-offset-missmodules-shift4"] = (
+    f"{_MISSMODULES}, a ±4 px image shift (mistake_modules_shift4.toml)"
+)
 # The grown runs are the Offset run started from a trained Sort policy: the 300-demo one
 # (training seed 0) or the 600-demo one (training seed 1).
 for _grown, _parent in (("-grown", "300-demo"), ("-grown600", "600-demo training-seed-1")):
