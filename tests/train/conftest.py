@@ -34,11 +34,16 @@ def automa(*argv: str) -> int:
     return main(list(argv))
 
 
+def train_tiny(hierarchy: Path, data: Path, out: Path, *flags: str) -> int:
+    """Train the tiny model of `hierarchy` on `data` into `out` (the flags add to TINY)."""
+    return automa(
+        "train", str(hierarchy), "--data", str(data), "--out", str(out), "--quiet", *TINY, *flags
+    )
+
+
 def train_lift(data: Path, out: Path, *flags: str) -> int:
     """Train the tiny Lift model on `data` into `out` (the flags add to TINY)."""
-    return automa(
-        "train", str(LIFT), "--data", str(data), "--out", str(out), "--quiet", *TINY, *flags
-    )
+    return train_tiny(LIFT, data, out, *flags)
 
 
 def first_lift_step(checkpoint: Path, attention: bool = True) -> tuple[Any, dict[str, Any]]:

@@ -13,7 +13,7 @@ from automa_dsl.loader import load
 from automa_robot.policy_data import RobotSource, category_field_keys
 from compiler.batch import make_batch
 from compiler.lower import lower
-from tests.train.conftest import TINY, automa, first_lift_step
+from tests.train.conftest import first_lift_step, train_tiny
 
 CLOSING = """\
 hierarchy lift_closing {
@@ -66,10 +66,7 @@ def test_class_indices_are_not_z_scored(lift_data: Path, tmp_path: Path) -> None
     assert batch.present["Closing"].all()
 
     out = tmp_path / "run"
-    assert automa(
-        "train", str(path), "--data", str(data), "--out", str(out), "--quiet",
-        "--steps", "2", "--batch-size", "4", *TINY,
-    ) == 0  # fmt: skip
+    assert train_tiny(path, data, out, "--steps", "2", "--batch-size", "4") == 0
     assert (out / "latest.ckpt").is_file()
 
     # In closed loop each category module's reading is there to trace.
@@ -87,10 +84,7 @@ def test_an_index_outside_the_classes_is_one_line(
     path = tmp_path / "lift_closing.hier"
     path.write_text(CLOSING)
     out = tmp_path / "run"
-    assert automa(
-        "train", str(path), "--data", str(data), "--out", str(out), "--quiet",
-        "--steps", "2", "--batch-size", "4", *TINY,
-    ) == 2  # fmt: skip
+    assert train_tiny(path, data, out, "--steps", "2", "--batch-size", "4") == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1, err
     assert "`Closing` got the value 2" in err and "(open, closed)" in err

@@ -15,7 +15,7 @@ from automa_robot.policy_data import RobotSource
 from compiler.batch import make_batch
 from compiler.losses import head_loss
 from compiler.lower import lower
-from tests.train.conftest import TINY, automa
+from tests.train.conftest import train_tiny
 
 REACH = """\
 hierarchy lift_reach {
@@ -79,10 +79,7 @@ def test_nan_steps_are_absent_and_left_out_of_the_stats(lift_data: Path, tmp_pat
     assert torch.equal(loss, head_loss(head, moved, batch.labels["Reach"], batch.present["Reach"]))
 
     out = tmp_path / "run"
-    assert automa(
-        "train", str(path), "--data", str(data), "--out", str(out), "--quiet",
-        "--steps", "2", "--batch-size", "4", *TINY,
-    ) == 0  # fmt: skip
+    assert train_tiny(path, data, out, "--steps", "2", "--batch-size", "4") == 0
     assert (out / "latest.ckpt").is_file()
 
 
@@ -94,10 +91,7 @@ def test_a_field_with_no_labelled_step_is_one_line(
     path = tmp_path / "lift_reach.hier"
     path.write_text(REACH)
     out = tmp_path / "run"
-    assert automa(
-        "train", str(path), "--data", str(data), "--out", str(out), "--quiet",
-        "--steps", "2", "--batch-size", "4", *TINY,
-    ) == 2  # fmt: skip
+    assert train_tiny(path, data, out, "--steps", "2", "--batch-size", "4") == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1, err
     assert "field(reach) has no step without a NaN" in err
