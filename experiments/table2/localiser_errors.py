@@ -66,7 +66,11 @@ def nearest_object(group: h5py.Group, step: int, point: np.ndarray) -> tuple[str
 def report(checkpoint: str, dataset: str, split: str, max_demos: int | None) -> dict[str, Any]:
     """The breakdown for the run's first point2d module."""
     loaded = load_split(checkpoint, dataset, split, max_demos=max_demos)
-    head = next(h for h in loaded.plan.heads if h.type == "point2d")
+    head = next((h for h in loaded.plan.heads if h.type == "point2d"), None)
+    if head is None:
+        sys.exit(f"{checkpoint}: the run's hierarchy has no point2d module to break down")
+    if any("object" not in record.slots for record in loaded.records):
+        sys.exit(f"{dataset}: its instructions name no `object` slot (a Sort task's do)")
     resized = loaded.policy.details["bindings"].get("resize", {})
     if loaded.plan.point_image(head.module) in resized:
         sys.exit(f"{head.module} reads a resized image; its pixels are not the dataset's")
