@@ -2,24 +2,18 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 from types import ModuleType
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.experiments import load_script
 
 
 @pytest.fixture()
 def failures() -> ModuleType:
-    path = ROOT / "experiments/table2/failures.py"
-    spec = importlib.util.spec_from_file_location("failures", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("failures")
 
 
 def test_failures_are_counted_by_object_stage_and_tipping(

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
 from types import ModuleType
 
 import numpy as np
@@ -11,19 +9,12 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from automa_robot.stages import Box
-
-ROOT = Path(__file__).resolve().parents[2]
-SCRIPTS = ROOT / "experiments/table2"
+from tests.experiments import load_script
 
 
 @pytest.fixture()
 def labels(monkeypatch: pytest.MonkeyPatch) -> ModuleType:
-    monkeypatch.syspath_prepend(str(SCRIPTS))  # its sibling imports, as when run as a script
-    spec = importlib.util.spec_from_file_location("grasp_state", SCRIPTS / "grasp_state.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("grasp_state", monkeypatch)
 
 
 def _box(yaw_degrees: float, half: tuple[float, float, float]) -> Box:

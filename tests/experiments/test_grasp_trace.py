@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 from types import ModuleType
 
@@ -10,19 +9,14 @@ import numpy as np
 import pytest
 
 from automa_robot.stages import Box
+from tests.experiments import load_script
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
 def trace() -> ModuleType:
-    spec = importlib.util.spec_from_file_location(
-        "grasp_trace", ROOT / "experiments/table2/grasp_trace.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("grasp_trace")
 
 
 def _hand(yaw_degrees: float) -> np.ndarray:

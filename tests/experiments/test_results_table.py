@@ -2,23 +2,19 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 from types import ModuleType
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.experiments import load_script
 
 
 @pytest.fixture
 def table(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> ModuleType:
     """``experiments/table2/table.py`` reading the logs of one Lift run in ``tmp_path``."""
-    spec = importlib.util.spec_from_file_location("table", ROOT / "experiments/table2/table.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_script("table")
     logs = tmp_path / "logs"
     logs.mkdir()
     monkeypatch.setattr(module, "LOGS", logs)
