@@ -47,6 +47,7 @@ BASELINES = ("modattn", "image-bc")
 STATE_KEY = "automa_state"
 CONFIG_FILE = "config.json"
 IMAGE_BC_SHIFT = 4  # pixels; the usual random-crop augmentation of image policies
+SHIFT_FOR = ("all", "modules")
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,12 @@ class DataConfig:
     # point beside the unshifted end-effector pose (a shift teaches it that a few pixels of
     # cube offset do not matter, and the hand closes beside the cube).
     shift: int | None = None
+    # What the shift is for. "all": every row is shifted and teaches every module. "modules":
+    # the share `shift_share` of the rows is shifted and teaches every module but the
+    # controller, so a localiser learns the objects' looks rather than the training layouts
+    # while the controller reads only unshifted points beside the unshifted hand.
+    shift_for: str = "all"
+    shift_share: float = 1.0  # of the rows in each batch, drawn per row from (seed, step)
     labels: str | None = None  # an `automa label` file; default: the simulator's labels
     # Also supervise localisers where their object is in frame but hidden (the hand over the
     # cube); by default a simulator detect label counts only where the object is seen.
@@ -109,6 +116,23 @@ class DataConfig:
             )
         if self.shift is not None and self.shift < 0:
             raise ConfigError(f"data.shift must be >= 0 pixels, got {self.shift}")
+        if self.shift_for not in SHIFT_FOR:
+            raise ConfigError(
+                f"data.shift_for must be one of {', '.join(SHIFT_FOR)}, got {self.shift_for!r}"
+            )
+        share = self.shift_share
+        if isinstance(share, bool) or not isinstance(share, (int, float)) or not 0 < share <= 1:
+            raise ConfigError(f"data.shift_share must be a number in (0, 1], got {share!r}")
+        object.__setattr__(self, "shift_share", float(share))
+        if self.shift_for == "modules" and not self.shift:
+            raise ConfigError(
+                'data.shift_for = "modules" needs a shift; set data.shift, e.g. 4 (pixels)'
+            )
+        if self.shift_for == "modules" and self.shift_share == 1.0:
+            raise ConfigError(
+                'data.shift_for = "modules" with every row shifted leaves the controller '
+                "nothing to learn from; set data.shift_share below 1, e.g. 0.5"
+            )
         if self.images not in IMAGE_STORES:
             raise ConfigError(
                 f"data.images must be one of {', '.join(IMAGE_STORES)}, got {self.images!r}"
@@ -181,6 +205,10 @@ class RunConfig:
             del data["data"]["images"]
         if data["data"]["mistake_steps"] == "skip":
             del data["data"]["mistake_steps"]
+        if data["data"]["shift_for"] == "all":
+            del data["data"]["shift_for"]
+        if data["data"]["shift_share"] == 1.0:
+            del data["data"]["shift_share"]
         return data
 
 
@@ -318,8 +346,17 @@ class BatchPlan:
         shift = config.effective().data.shift
         assert shift is not None  # effective() picks one per model
         self.shift = shift
+        self.shift_for = config.data.shift_for
+        self.shift_share = config.data.shift_share
         self.world = world
         self.action_only = action_only
+        modules_learn = config.effective().train.loss.subtask_weight > 0 and not action_only
+        if self.shift_for == "modules" and not modules_learn:
+            # The shifted rows would teach nothing: only the modules learn from them.
+            raise ConfigError(
+                'data.shift_for = "modules" trains the modules on the shifted rows, and this '
+                'model trains its action alone; use data.shift_for = "all"'
+            )
         if len(demos) == 0:
             raise ConfigError("the training split is empty; collect more demos")
         if self.batch_size % world.size:
@@ -364,6 +401,14 @@ class BatchPlan:
         per = self.batch_size // self.world.size
         part = slice(self.world.rank * per, (self.world.rank + 1) * per)
         batch = make_batch(self.plan, self.demos, rows[part])
+        if self.shift and self.shift_share < 1.0:
+            # Its own draw, so the shifts of a run shifting every row are as they were.
+            draw = np.random.default_rng([self.seed, step, 13]).random(len(rows))
+            shifted = draw < self.shift_share
+            shifts[~shifted] = self.shift  # a crop at (shift, shift) is the image itself
+            if self.shift_for == "modules":
+                output = self.plan.output
+                batch.present[output] = batch.present[output] & torch.from_numpy(~shifted[part])
         if self.shift:
             self._augment(batch, shifts[part])
         # Drawn for the global batch from (seed, step), as the shifts: resumable and the same

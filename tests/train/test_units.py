@@ -163,3 +163,96 @@ def test_input_noise_is_checked_against_the_hierarchy() -> None:
     assert "input_noise" not in config_from_dict({}).to_dict()["data"]
     noisy = config_from_dict({"data": {"input_noise": {"EE": [0.5] * 7}}})
     assert config_from_dict(noisy.to_dict()) == noisy
+
+
+def _shift_batches(  # noqa: ANN202
+    data: dict, rows: int = 32, action_only: bool = False, baseline: str | None = None
+):
+    from automa_dsl.loader import analyse_path
+    from automa_robot.policy_train import BatchPlan, World, config_from_dict
+    from compiler.batch import Demos
+    from compiler.lower import lower
+    from tests.train.conftest import LIFT
+
+    plan = lower(analyse_path(LIFT).hierarchy, "hard")
+    images = np.zeros((rows, 3, 128, 128), np.uint8)
+    images[:, :, 60, 70] = 255  # one bright pixel at (u, v) = (70, 60)
+    demos = Demos(
+        ["lift the red block"] * rows,
+        {"Image": images, "EE": np.zeros((rows, 7), np.float32)},
+        np.zeros((rows, 7), np.float32),
+        [{"red": (70.0, 60.0)}] * rows,
+        {"robot0_eef_pose": np.zeros((rows, 7), np.float32)},
+    )
+    config = config_from_dict({"train": {"batch_size": rows}, "data": data, "baseline": baseline})
+    return BatchPlan(plan, demos, config, World(), action_only=action_only), images
+
+
+def _unshifted(batch, images: np.ndarray) -> list[bool]:  # noqa: ANN001
+    return [
+        bool((batch.inputs["Image"][row].numpy() == images[row]).all()) for row in range(batch.size)
+    ]
+
+
+def _labels_follow_the_pixel(batch) -> bool:  # noqa: ANN001
+    for row in range(batch.size):
+        u, v = batch.labels["RedLoc"][row].tolist()
+        if batch.inputs["Image"][row, 0, int(v), int(u)] != 255:
+            return False
+    return True
+
+
+def test_shift_for_modules_keeps_shifted_rows_from_the_controller() -> None:
+    """Shifted rows teach the localiser, never the controller; the others are untouched."""
+    import torch
+
+    modules = {"shift": 4, "shift_for": "modules", "shift_share": 0.5}
+    batches, images = _shift_batches(modules)
+    held_out = 0
+    for step in range(4):
+        batch = batches(step)
+        controller = batch.present["CTRL"]
+        assert bool(batch.present["RedLoc"].all()), "every row still teaches the localiser"
+        assert _labels_follow_the_pixel(batch)
+        unshifted = _unshifted(batch, images)
+        # A row the controller learns from is never shifted (a drawn zero shift is allowed
+        # the other way round: held from the controller and unmoved).
+        assert all(unshifted[row] for row in range(batch.size) if bool(controller[row]))
+        held_out += int((~controller).sum())
+        assert torch.equal(controller, batches(step).present["CTRL"]), "the same draw per step"
+    assert 0.3 < held_out / (4 * 32) < 0.7
+
+
+def test_shift_share_alone_shifts_some_rows_and_keeps_every_label() -> None:
+    batches, images = _shift_batches({"shift": 4, "shift_share": 0.25})
+    shifted = 0
+    for step in range(4):
+        batch = batches(step)
+        assert bool(batch.present["CTRL"].all()) and _labels_follow_the_pixel(batch)
+        shifted += batch.size - sum(_unshifted(batch, images))
+    assert 0.1 < shifted / (4 * 32) < 0.4
+    everything, _ = _shift_batches({"shift": 4})
+    assert sum(_unshifted(everything(0), images)) < 4, "shift_share 1 shifts every row"
+
+
+def test_shift_for_is_checked() -> None:
+    from automa_robot.policy_train import config_from_dict
+    from compiler.config import ConfigError
+
+    with pytest.raises(ConfigError, match="shift_for must be one of all, modules"):
+        config_from_dict({"data": {"shift_for": "controller"}})
+    with pytest.raises(ConfigError, match="set data.shift_share below 1"):
+        config_from_dict({"data": {"shift": 4, "shift_for": "modules"}})
+    with pytest.raises(ConfigError, match="needs a shift; set data.shift"):
+        config_from_dict({"data": {"shift_for": "modules", "shift_share": 0.5}})
+    with pytest.raises(ConfigError, match=r"shift_share must be a number in \(0, 1\]"):
+        config_from_dict({"data": {"shift_share": "half"}})
+    modules = {"shift": 4, "shift_for": "modules", "shift_share": 0.5}
+    with pytest.raises(ConfigError, match="trains its action alone"):
+        _shift_batches(modules, rows=2, action_only=True)
+    with pytest.raises(ConfigError, match="trains its action alone"):
+        _shift_batches(modules, rows=2, baseline="modattn")
+    # Left out of the saved config at their defaults, so earlier runs' digests stay.
+    assert {"shift_for", "shift_share"}.isdisjoint(config_from_dict({}).to_dict()["data"])
+    kept = config_from_dict({"data": modules})
+    assert config_from_dict(kept.to_dict()) == kept
