@@ -32,7 +32,16 @@ def sort_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return data, run / "latest.ckpt"
 
 
-def test_dagger_episodes_join_the_policys_own_dataset(sort_run, tmp_path: Path, capsys) -> None:
+def test_dagger_episodes_join_the_policys_own_dataset(
+    sort_run, tmp_path: Path, capsys, monkeypatch
+) -> None:
+    import dataclasses
+
+    from automa_robot.tasks import TASKS
+
+    # Two training steps never sort, so the episode runs to the step limit: a short one
+    # records as many kinds of step as Sort's 500.
+    monkeypatch.setitem(TASKS, "sort", dataclasses.replace(TASKS["sort"], max_steps=60))
     data, checkpoint = sort_run
     aggregate = tmp_path / "aggregate.hdf5"
     shutil.copyfile(data, aggregate)

@@ -285,7 +285,8 @@ def _eval_until_logged(
 def test_a_terminated_evaluation_stops_its_workers(checkpoint: Path, tmp_path: Path) -> None:
     log = tmp_path / "eval.jsonl"
     command = [str(Path(sys.executable).with_name("automa")), "eval", str(checkpoint)]
-    command += ["--trials", "40", "--workers", "2", "--log", str(log), "--quiet"]
+    command += ["--trials", "100", "--max-steps", "40", "--workers", "2", "--log", str(log)]
+    command += ["--quiet"]
     # Stop it once both workers have run a trial: they are mid-episode from then on.
     process, _ = _eval_until_logged(command, log, 2)
     workers = _children(process.pid)
