@@ -234,6 +234,10 @@ VARIANTS["-6k-chunk10-offset-missmodules-queries-absent"] = (
 VARIANTS["-6k-chunk10-offset-missmodules-shift4"] = (
     f"{_MISSMODULES}, a ±4 px image shift (mistake_modules_shift4.toml)"
 )
+VARIANTS["-6k-chunk10-offset-missmodules-shift4modules"] = (
+    f"{_MISSMODULES}, a ±4 px image shift of half of each batch's rows, kept from the "
+    "controller (mistake_modules_shift4_modules.toml)"
+)
 # The grown runs are the Offset run started from a trained Sort policy: the 300-demo one
 # (training seed 0) or the 600-demo one (training seed 1).
 for _grown, _parent in (("-grown", "300-demo"), ("-grown600", "600-demo training-seed-1")):
