@@ -199,17 +199,15 @@ class RunConfig:
         data = asdict(self)
         data["train"]["loss"] = self.train.loss.to_dict()
         # Left out when unused, so the configs (and digests) of earlier runs stay as they were.
-        if not data["data"]["input_noise"]:
-            del data["data"]["input_noise"]
-        if data["data"]["images"] == "auto":
-            del data["data"]["images"]
-        if data["data"]["mistake_steps"] == "skip":
-            del data["data"]["mistake_steps"]
-        if data["data"]["shift_for"] == "all":
-            del data["data"]["shift_for"]
-        if data["data"]["shift_share"] == 1.0:
-            del data["data"]["shift_share"]
+        for name in DATA_KEPT_OUT_AT_DEFAULT:
+            if data["data"][name] == _DATA_DEFAULTS[name]:
+                del data["data"][name]
         return data
+
+
+# DataConfig fields added after the first runs were saved.
+DATA_KEPT_OUT_AT_DEFAULT = ("input_noise", "images", "mistake_steps", "shift_for", "shift_share")
+_DATA_DEFAULTS = asdict(DataConfig())
 
 
 _SECTIONS = {
