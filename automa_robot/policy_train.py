@@ -68,6 +68,10 @@ class DataConfig:
     # while the controller reads only unshifted points beside the unshifted hand.
     shift_for: str = "all"
     shift_share: float = 1.0  # of the rows in each batch, drawn per row from (seed, step)
+    # A shifted row is a copy added to the batch, and the row itself stays as recorded: with
+    # shift_for = "modules" the controller then learns from every row of every batch, as
+    # in a run without the shift, at the cost of the longer batch.
+    shift_copies: bool = False
     labels: str | None = None  # an `automa label` file; default: the simulator's labels
     # Also supervise localisers where their object is in frame but hidden (the hand over the
     # cube); by default a simulator detect label counts only where the object is seen.
@@ -128,10 +132,15 @@ class DataConfig:
             raise ConfigError(
                 'data.shift_for = "modules" needs a shift; set data.shift, e.g. 4 (pixels)'
             )
-        if self.shift_for == "modules" and self.shift_share == 1.0:
+        if not isinstance(self.shift_copies, bool):
+            raise ConfigError(f"data.shift_copies must be true or false, got {self.shift_copies!r}")
+        if self.shift_copies and not self.shift:
+            raise ConfigError("data.shift_copies needs a shift; set data.shift, e.g. 4 (pixels)")
+        if self.shift_for == "modules" and self.shift_share == 1.0 and not self.shift_copies:
             raise ConfigError(
                 'data.shift_for = "modules" with every row shifted leaves the controller '
-                "nothing to learn from; set data.shift_share below 1, e.g. 0.5"
+                "nothing to learn from; set data.shift_share below 1, e.g. 0.5, or "
+                "data.shift_copies = true"
             )
         if self.images not in IMAGE_STORES:
             raise ConfigError(
@@ -206,7 +215,14 @@ class RunConfig:
 
 
 # DataConfig fields added after the first runs were saved.
-DATA_KEPT_OUT_AT_DEFAULT = ("input_noise", "images", "mistake_steps", "shift_for", "shift_share")
+DATA_KEPT_OUT_AT_DEFAULT = (
+    "input_noise",
+    "images",
+    "mistake_steps",
+    "shift_for",
+    "shift_share",
+    "shift_copies",
+)
 _DATA_DEFAULTS = asdict(DataConfig())
 
 
@@ -346,6 +362,7 @@ class BatchPlan:
         self.shift = shift
         self.shift_for = config.data.shift_for
         self.shift_share = config.data.shift_share
+        self.shift_copies = config.data.shift_copies
         self.world = world
         self.action_only = action_only
         modules_learn = config.effective().train.loss.subtask_weight > 0 and not action_only
@@ -398,17 +415,30 @@ class BatchPlan:
         )
         per = self.batch_size // self.world.size
         part = slice(self.world.rank * per, (self.world.rank + 1) * per)
-        batch = make_batch(self.plan, self.demos, rows[part])
-        if self.shift and self.shift_share < 1.0:
+        # The batch's rows, each as an index into this process's part of the global batch:
+        # the part itself, then (with shift_copies) a copy of each row drawn for a shift.
+        source = np.arange(per)
+        shifted = np.zeros(per, dtype=bool)
+        if self.shift and (self.shift_share < 1.0 or self.shift_copies):
             # Its own draw, so the shifts of a run shifting every row are as they were.
             draw = np.random.default_rng([self.seed, step, 13]).random(len(rows))
-            shifted = draw < self.shift_share
-            shifts[~shifted] = self.shift  # a crop at (shift, shift) is the image itself
+            drawn = (draw < self.shift_share)[part]
+            if self.shift_copies:
+                source = np.concatenate([source, np.flatnonzero(drawn)])
+                shifted = np.concatenate([shifted, np.ones(int(drawn.sum()), dtype=bool)])
+            else:
+                shifted = drawn
+        elif self.shift:
+            shifted[:] = True
+        local = rows[part]
+        batch = make_batch(self.plan, self.demos, [local[i] for i in source])
+        if self.shift:
+            row_shifts = shifts[part][source]
+            row_shifts[~shifted] = self.shift  # a crop at (shift, shift) is the image itself
+            self._augment(batch, row_shifts)
             if self.shift_for == "modules":
                 output = self.plan.output
-                batch.present[output] = batch.present[output] & torch.from_numpy(~shifted[part])
-        if self.shift:
-            self._augment(batch, shifts[part])
+                batch.present[output] = batch.present[output] & torch.from_numpy(~shifted)
         # Drawn for the global batch from (seed, step), as the shifts: resumable and the same
         # under any number of processes.
         for index, (name, deviations) in enumerate(self.noise.items()):
@@ -417,7 +447,7 @@ class BatchPlan:
             )
             values = batch.inputs[name]
             assert isinstance(values, torch.Tensor)
-            noise = torch.from_numpy((draw[part] * deviations).astype(np.float32))
+            noise = torch.from_numpy((draw[part][source] * deviations).astype(np.float32))
             batch.inputs[name] = values + noise
         if self.action_only:
             output = self.plan.output

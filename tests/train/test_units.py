@@ -235,6 +235,35 @@ def test_shift_share_alone_shifts_some_rows_and_keeps_every_label() -> None:
     assert sum(_unshifted(everything(0), images)) < 4, "shift_share 1 shifts every row"
 
 
+def test_shift_copies_add_shifted_rows_and_keep_every_recorded_row() -> None:
+    """With shift_copies the controller learns from the whole recorded batch, unshifted."""
+    import torch
+
+    batches, images = _shift_batches(
+        {"shift": 4, "shift_for": "modules", "shift_share": 0.5, "shift_copies": True}
+    )
+    recorded, _ = _shift_batches({})
+    added = 0
+    for step in range(4):
+        batch = batches(step)
+        assert batch.size > 32, "the copies come on top of the batch"
+        added += batch.size - 32
+        # The first 32 rows are the batch a run without the shift trains on, whole.
+        assert batches.rows(step) == recorded.rows(step)
+        assert bool((batch.inputs["Image"][:32].numpy() == images[:32]).all())
+        assert bool(batch.present["CTRL"][:32].all()) and not bool(batch.present["CTRL"][32:].any())
+        assert torch.equal(batch.labels["CTRL"][:32], recorded(step).labels["CTRL"])
+        assert bool(batch.present["RedLoc"].all()) and _labels_follow_the_pixel(batch)
+        copies = batch.inputs["Image"][32:].numpy()
+        moved = [not (copy == images[0]).all() for copy in copies]
+        assert sum(moved) >= len(copies) - 2, "a copy is shifted (a drawn zero shift aside)"
+    assert 0.3 < added / (4 * 32) < 0.7
+    # Copies for every module: the controller learns from them too.
+    everything, _ = _shift_batches({"shift": 4, "shift_copies": True})
+    batch = everything(0)
+    assert batch.size == 64 and bool(batch.present["CTRL"].all()), "share 1 copies every row"
+
+
 def test_shift_for_is_checked() -> None:
     from automa_robot.policy_train import config_from_dict
     from compiler.config import ConfigError
@@ -247,12 +276,19 @@ def test_shift_for_is_checked() -> None:
         config_from_dict({"data": {"shift_for": "modules", "shift_share": 0.5}})
     with pytest.raises(ConfigError, match=r"shift_share must be a number in \(0, 1\]"):
         config_from_dict({"data": {"shift_share": "half"}})
+    with pytest.raises(ConfigError, match="shift_copies needs a shift; set data.shift"):
+        config_from_dict({"data": {"shift_copies": True}})
+    with pytest.raises(ConfigError, match="shift_copies must be true or false"):
+        config_from_dict({"data": {"shift": 4, "shift_copies": "yes"}})
     modules = {"shift": 4, "shift_for": "modules", "shift_share": 0.5}
     with pytest.raises(ConfigError, match="trains its action alone"):
         _shift_batches(modules, rows=2, action_only=True)
     with pytest.raises(ConfigError, match="trains its action alone"):
         _shift_batches(modules, rows=2, baseline="modattn")
     # Left out of the saved config at their defaults, so earlier runs' digests stay.
-    assert {"shift_for", "shift_share"}.isdisjoint(config_from_dict({}).to_dict()["data"])
-    kept = config_from_dict({"data": modules})
-    assert config_from_dict(kept.to_dict()) == kept
+    assert {"shift_for", "shift_share", "shift_copies"}.isdisjoint(
+        config_from_dict({}).to_dict()["data"]
+    )
+    for data in (modules, {"shift": 4, "shift_for": "modules", "shift_copies": True}):
+        kept = config_from_dict({"data": data})
+        assert config_from_dict(kept.to_dict()) == kept
