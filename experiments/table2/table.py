@@ -254,10 +254,11 @@ for _base in ("-chunk10-offset", "-chunk10-offset-missmodules"):
     for _steps in ("12", "24", "36"):
         VARIANTS[f"-{_steps}k{_base}"] = VARIANTS[f"-6k{_base}"].replace("6,000", f"{_steps},000")
 # The controller of the shift-for-modules run learns from half of each batch: twice its steps
-# give it as many rows as the 6,000-step runs'.
-VARIANTS["-12k-chunk10-offset-missmodules-shift4modules"] = VARIANTS[
-    "-6k-chunk10-offset-missmodules-shift4modules"
-].replace("6,000", "12,000")
+# give it as many rows as the 6,000-step runs', four times as many as the 12,000-step ones'.
+for _steps in ("12", "24"):
+    VARIANTS[f"-{_steps}k-chunk10-offset-missmodules-shift4modules"] = VARIANTS[
+        "-6k-chunk10-offset-missmodules-shift4modules"
+    ].replace("6,000", f"{_steps},000")
 RETRAINED = "-6k-chunk10-retrained"
 # Evaluations of a trained run with other eval settings (another `--ensemble-decay`, or
 # averaged with other runs, below): the run whose training log they show.
