@@ -259,6 +259,12 @@ for _steps in ("12", "24"):
     VARIANTS[f"-{_steps}k-chunk10-offset-missmodules-shift4modules"] = VARIANTS[
         "-6k-chunk10-offset-missmodules-shift4modules"
     ].replace("6,000", f"{_steps},000")
+# The same shift with the shifted rows added to each batch as copies (data.shift_copies), so
+# that the controller learns from every recorded row.
+VARIANTS["-12k-chunk10-offset-missmodules-shift4copies"] = (
+    f"{_MISSMODULES.replace('6,000', '12,000')}, a ±4 px shifted copy of half of each "
+    "batch's rows added to it, kept from the controller (mistake_modules_shift4_copies.toml)"
+)
 RETRAINED = "-6k-chunk10-retrained"
 # Evaluations of a trained run with other eval settings (another `--ensemble-decay`, or
 # averaged with other runs, below): the run whose training log they show.
