@@ -166,7 +166,11 @@ def test_input_noise_is_checked_against_the_hierarchy() -> None:
 
 
 def _shift_batches(  # noqa: ANN202
-    data: dict, rows: int = 32, action_only: bool = False, baseline: str | None = None
+    data: dict,
+    rows: int = 32,
+    action_only: bool = False,
+    baseline: str | None = None,
+    world=None,  # noqa: ANN001
 ):
     from automa_dsl.loader import analyse_path
     from automa_robot.policy_train import BatchPlan, World, config_from_dict
@@ -179,13 +183,14 @@ def _shift_batches(  # noqa: ANN202
     images[:, :, 60, 70] = 255  # one bright pixel at (u, v) = (70, 60)
     demos = Demos(
         ["lift the red block"] * rows,
-        {"Image": images, "EE": np.zeros((rows, 7), np.float32)},
+        # Each row's EE names it (its first value is the row), so a copy can be traced back.
+        {"Image": images, "EE": np.tile(np.arange(rows, dtype=np.float32)[:, None], (1, 7))},
         np.zeros((rows, 7), np.float32),
         [{"red": (70.0, 60.0)}] * rows,
         {"robot0_eef_pose": np.zeros((rows, 7), np.float32)},
     )
     config = config_from_dict({"train": {"batch_size": rows}, "data": data, "baseline": baseline})
-    return BatchPlan(plan, demos, config, World(), action_only=action_only), images
+    return BatchPlan(plan, demos, config, world or World(), action_only=action_only), images
 
 
 def _unshifted(batch, images: np.ndarray) -> list[bool]:  # noqa: ANN001
@@ -254,10 +259,25 @@ def test_shift_copies_add_shifted_rows_and_keep_every_recorded_row() -> None:
         assert bool(batch.present["CTRL"][:32].all()) and not bool(batch.present["CTRL"][32:].any())
         assert torch.equal(batch.labels["CTRL"][:32], recorded(step).labels["CTRL"])
         assert bool(batch.present["RedLoc"].all()) and _labels_follow_the_pixel(batch)
+        # Each copy is of a row of this batch, and no row is copied twice.
+        copied = batch.inputs["EE"][32:, 0].tolist()
+        assert set(copied) <= set(batch.inputs["EE"][:32, 0].tolist())
+        assert len(set(copied)) == len(copied)
         copies = batch.inputs["Image"][32:].numpy()
         moved = [not (copy == images[0]).all() for copy in copies]
         assert sum(moved) >= len(copies) - 2, "a copy is shifted (a drawn zero shift aside)"
     assert 0.3 < added / (4 * 32) < 0.7
+    # Under two processes each copies its own half's rows, as drawn for the whole batch.
+    from automa_robot.policy_train import World
+
+    second, _ = _shift_batches(
+        {"shift": 4, "shift_for": "modules", "shift_share": 0.5, "shift_copies": True},
+        world=World(rank=1, size=2),
+    )
+    for step in range(4):
+        whole, half = batches(step).inputs["EE"][:, 0].tolist(), second(step).inputs["EE"][:, 0]
+        assert half[:16].tolist() == whole[16:32]
+        assert half[16:].tolist() == [row for row in whole[32:] if row in whole[16:32]]
     # Copies for every module: the controller learns from them too.
     everything, _ = _shift_batches({"shift": 4, "shift_copies": True})
     batch = everything(0)
