@@ -265,6 +265,9 @@ VARIANTS["-12k-chunk10-offset-missmodules-shift4copies"] = (
     f"{_MISSMODULES.replace('6,000', '12,000')}, a ±4 px shifted copy of half of each "
     "batch's rows added to it, kept from the controller (mistake_modules_shift4_copies.toml)"
 )
+VARIANTS["-12k-chunk10-offset-missmodules-shift4copies-seed1"] = (
+    f"{VARIANTS['-12k-chunk10-offset-missmodules-shift4copies']}, training seed 1"
+)
 RETRAINED = "-6k-chunk10-retrained"
 # Evaluations of a trained run with other eval settings (another `--ensemble-decay`, or
 # averaged with other runs, below): the run whose training log they show.
