@@ -68,6 +68,7 @@ class CollectConfig:
     turn_mistakes: float = 0.0  # share of Sort episodes whose first approach turns short
     turn_first: bool = False  # Sort's expert turns to its grasp yaw in place before moving
     top_mistakes: float = 0.0  # share of Sort episodes whose first descent lands on the top
+    open_low: bool = False  # Sort's deliberate miss opens where it closed, before rising
     # A checkpoint that drives every episode while the state-reactive expert labels it
     # (DAgger); every episode is kept, failed ones most of all.
     dagger: Path | None = None
@@ -117,6 +118,7 @@ class CollectConfig:
             "--turn-mistakes": (bool(self.turn_mistakes), "whose grasps turn the hand"),
             "--turn-first": (self.turn_first, "whose grasps turn the hand"),
             "--top-mistakes": (bool(self.top_mistakes), "whose objects are tall enough to land on"),
+            "--open-low": (self.open_low, "whose misses rise to a travel height first"),
         }
         if task_spec(self.task).family != "sort":
             for flag, (given, why) in sort_only.items():
@@ -139,6 +141,16 @@ class CollectConfig:
             raise DatasetError(
                 "--turn-first turns in place before the approach, so no approach turns short; "
                 "leave out --turn-mistakes or --turn-first"
+            )
+        if self.open_low and not self.mistakes:
+            raise DatasetError(
+                "--open-low sets where the deliberate miss opens, and with --mistakes 0 "
+                "there is none; add --mistakes P or leave out --open-low"
+            )
+        if self.open_low and self.dagger is not None:
+            raise DatasetError(
+                "--open-low sets the scripted expert's miss; with --dagger the policy drives; "
+                "leave it out"
             )
         if self.turn_first and self.dagger is not None:
             raise DatasetError(
@@ -223,6 +235,7 @@ def dataset_meta(config: CollectConfig) -> DatasetMeta:
         config.turn_mistakes,
         config.turn_first,
         config.top_mistakes,
+        config.open_low,
     )
 
 
@@ -275,6 +288,7 @@ def _run_attempt(episode: int) -> Attempt:
             config.turn_mistakes,
             config.turn_first,
             config.top_mistakes,
+            config.open_low,
         )
     demo.episode.extra["episode"] = episode
     kept = demo.success or config.dagger is not None
@@ -318,6 +332,7 @@ def _check_compatible(out: Path, meta: DatasetMeta, dagger: bool = False) -> Dat
             "turn_mistakes",
             "turn_first",
             "top_mistakes",
+            "open_low",
         ]
     for name in names:
         if getattr(have, name) != getattr(meta, name):

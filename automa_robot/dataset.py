@@ -56,6 +56,7 @@ class DatasetMeta:
     turn_mistakes: float = 0.0  # share of Sort episodes whose first approach turns short
     turn_first: bool = False  # Sort's expert turned to its grasp yaw in place before moving
     top_mistakes: float = 0.0  # share of Sort episodes whose first descent lands on the top
+    open_low: bool = False  # Sort's deliberate miss opened where it closed, before rising
 
     def as_attrs(self) -> dict[str, Any]:
         """The ``data`` group's attributes for this meta."""
@@ -73,6 +74,7 @@ class DatasetMeta:
             "turn_mistakes": self.turn_mistakes,
             "turn_first": self.turn_first,
             "top_mistakes": self.top_mistakes,
+            "open_low": self.open_low,
         }
 
 
@@ -170,6 +172,7 @@ def read_meta(handle: Any) -> DatasetMeta:
         turn_mistakes=float(attrs.get("turn_mistakes", 0.0)),
         turn_first=bool(attrs.get("turn_first", False)),
         top_mistakes=float(attrs.get("top_mistakes", 0.0)),
+        open_low=bool(attrs.get("open_low", False)),
     )
 
 
@@ -286,6 +289,7 @@ def _summarise(path: Path) -> dict[str, Any]:
             "turn_mistakes": meta.turn_mistakes,
             "turn_first": meta.turn_first,
             "top_mistakes": meta.top_mistakes,
+            "open_low": meta.open_low,
             "env_name": meta.env_args.get("env_name"),
             "demos": len(names),
             "total_steps": int(data.attrs.get("total", sum(lengths))),

@@ -200,6 +200,7 @@ def run_episode(
     turn_mistakes: float = 0.0,
     turn_first: bool = False,
     top_mistakes: float = 0.0,
+    open_low: bool = False,
 ) -> Demo:
     """Reset to ``seed``, run the expert to its end or the step limit, and record everything.
 
@@ -214,6 +215,8 @@ def run_episode(
     Sort's expert turns to its grasp yaw in place before it moves over the object. With
     ``top_mistakes`` (a probability) Sort's first descent comes down off the centre, one
     finger onto the object's top, and rises when it rests there; only the rise is learnt.
+    With ``open_low`` Sort's deliberate miss opens the empty hand where it closed, before
+    it rises.
     """
     episode = task_env.reset(seed)
     recorder = EpisodeRecorder(task_env)
@@ -225,6 +228,7 @@ def run_episode(
         short_turn,
         turn_first,
         draw_top_landing(seed, top_mistakes),
+        open_low,
     )
     noise = ActionNoise(action_noise, seed) if action_noise > 0 else None
     obs = task_env.last_obs

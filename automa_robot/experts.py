@@ -136,19 +136,32 @@ class WaypointExpert:
             yield self.action_towards(at, yaw)
 
     def miss_grasp(
-        self, beside: np.ndarray, low_z: float, high_z: float, yaw: float, close_steps: int
+        self,
+        beside: np.ndarray,
+        low_z: float,
+        high_z: float,
+        yaw: float,
+        close_steps: int,
+        open_low: bool = False,
     ) -> Iterator[Action]:
         """Go down at ``beside`` (x, y), close on nothing and rise: a cloned policy's miss.
 
         The hand goes down only to ``low_z``, above the object's top, so whichever side it
         misses on it closes on air rather than knocking the object over. Only the opening of
-        the empty hand that follows is learnt: it is the first step of the recovery.
+        the empty hand that follows is learnt: it is the first step of the recovery. With
+        ``open_low`` the hand opens where it closed and does not rise first.
         """
         self.imitate = False
         self.grip = OPEN
         yield from self.move(np.array([beside[0], beside[1], high_z]), yaw, tol=0.015)
         yield from self.move(np.array([beside[0], beside[1], low_z]), yaw, tol=0.007, max_steps=60)
         yield from self.hold(self.eef_pos(), yaw, CLOSED, close_steps)
+        if open_low:
+            # A closed hand opening at the travel height is what a policy carrying an
+            # object imitates when it lets go mid-carry; opening low never shows it.
+            self.imitate = True
+            yield from self.hold(self.eef_pos(), yaw, OPEN, 8)
+            return
         up = self.eef_pos()
         up[2] = high_z
         yield from self.move(up, yaw, tol=0.02, max_steps=60)
@@ -281,6 +294,7 @@ class SortExpert(WaypointExpert):
         short_turn: float | None = None,
         turn_first: bool = False,
         top_landing: TopLanding | None = None,
+        open_low: bool = False,
     ) -> None:
         super().__init__(task_env)
         if grasp_turn not in GRASP_TURNS:
@@ -300,6 +314,8 @@ class SortExpert(WaypointExpert):
         # that turns too little there moves on with its turn unfinished.
         self.turn_first = turn_first
         self.top_landing = top_landing
+        # Open the empty hand of the deliberate miss where it closed, not at travel height.
+        self.open_low = open_low
         self.target = self.env.target_index
         self.name = SORT_OBJECTS[self.target]
         self.obj = self.env.objects[self.target]
@@ -433,7 +449,9 @@ class SortExpert(WaypointExpert):
             pos = self.env.object_pos(self.target)
             top = pos[2] + self.extents[2]
             miss_yaw = self.grasp_yaw() if short_yaw is None else short_yaw
-            yield from self.miss_grasp(pos[:2] + self.misgrasp, top + 0.02, SAFE_Z, miss_yaw, 12)
+            yield from self.miss_grasp(
+                pos[:2] + self.misgrasp, top + 0.02, SAFE_Z, miss_yaw, 12, self.open_low
+            )
             # The approach after the miss turns the rest on its way, and that is learnt.
             short_yaw = None
         if self.top_landing is not None:
@@ -457,6 +475,7 @@ def make_expert(
     short_turn: float | None = None,
     turn_first: bool = False,
     top_landing: TopLanding | None = None,
+    open_low: bool = False,
 ) -> WaypointExpert:
     """The scripted expert for ``task_env``'s task, set up for its current episode.
 
@@ -465,12 +484,14 @@ def make_expert(
     ``grasp_turn`` is Sort's rule for the yaw it grasps at (GRASP_TURNS); ``short_turn`` the
     share of its turn Sort's first approach makes on purpose (SortExpert.pick); with
     ``turn_first`` Sort's expert turns to its grasp yaw in place before it moves; with
-    ``top_landing`` its first descent lands one finger on the object's top (land_on_top).
+    ``top_landing`` its first descent lands one finger on the object's top (land_on_top);
+    with ``open_low`` its deliberate miss opens where it closed (miss_grasp).
     """
     if task_env.spec.family == "sort":
-        return SortExpert(task_env, miss, grasp_turn, short_turn, turn_first, top_landing)
-    if short_turn is not None or turn_first or top_landing is not None:
+        return SortExpert(task_env, miss, grasp_turn, short_turn, turn_first, top_landing, open_low)
+    if short_turn is not None or turn_first or top_landing is not None or open_low:
         raise ValueError(
-            "a short turn, a turn first or a landing on the top applies to the sort tasks"
+            "a short turn, a turn first, a landing on the top or an opening low applies to "
+            "the sort tasks"
         )
     return CubeExpert(task_env, miss)

@@ -87,6 +87,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(see the README) (default 0)",
     )
     parser.add_argument(
+        "--open-low",
+        action="store_true",
+        help="sort tasks, with --mistakes: the deliberate miss opens the empty hand where it "
+        "closed, beside the object, instead of after rising to the travel height, so no demo "
+        "shows a closed hand opening at the height objects are carried at",
+    )
+    parser.add_argument(
         "--dagger",
         type=Path,
         metavar="CKPT",
@@ -140,6 +147,7 @@ def run(args: argparse.Namespace) -> int:
             turn_mistakes=args.turn_mistakes,
             turn_first=args.turn_first,
             top_mistakes=args.top_mistakes,
+            open_low=args.open_low,
             dagger=args.dagger,
             expert_share=args.expert_share,
         )

@@ -91,6 +91,8 @@ def run_info(args: argparse.Namespace) -> int:
             "first comes down off the centre onto the object's top, then rises; training "
             "skips the descent (`labels/imitate`)"
         )
+    if summary.get("open_low"):
+        print("  expert opens low: its deliberate miss opens where it closed, before it rises")
     if summary.get("turn_first"):
         print("  expert turns first: to its grasp yaw in place, before it moves over the object")
     if summary["grasp_turn"] != "mesh":

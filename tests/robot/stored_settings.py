@@ -13,15 +13,18 @@ from automa_robot.dataset import DatasetError
 from tests.robot.test_cli_errors import run
 
 
-def assert_setting_is_stored(out: Path, name: str, value: Any, info_line: str) -> None:
-    """Collect one Sort demo with ``name=value``; check the file, `data info` and a refused
-    merge of demos collected without it."""
-    collect(CollectConfig(task="sort", out=out, demos=1, image_size=32, **{name: value}))
+def assert_setting_is_stored(
+    out: Path, name: str, value: Any, info_line: str, **others: Any
+) -> None:
+    """Collect one Sort demo with ``name=value`` (and ``others``, which it needs); check the
+    file, `data info` and a refused merge of demos collected without it."""
+    settings = {name: value, **others}
+    collect(CollectConfig(task="sort", out=out, demos=1, image_size=32, **settings))
     with h5py.File(out, "r") as handle:
         assert handle["data"].attrs[name] == value
     assert info_line in run("data", "info", str(out)).stdout
     default = getattr(CollectConfig(task="sort", out=out, demos=1), name)
     with pytest.raises(DatasetError, match=f"{name}={value!r}, not {default!r}"):
-        collect(CollectConfig(task="sort", out=out, demos=2, image_size=32))
+        collect(CollectConfig(task="sort", out=out, demos=2, image_size=32, **others))
     with h5py.File(out, "r") as handle:
         assert len(handle["data"]) == 1, "the refused merge left the file as it was"
