@@ -60,6 +60,7 @@ DEMO_SUFFIXES = (
     "-300demos-mistakes50-stopclose-needed-turnfirst",
     "-600demos-mistakes50-stopclose-needed-turnfirst",
     "-300demos-mistakes50-stopclose-needed-turnfirst-top50",
+    "-600demos-mistakes50-stopclose-needed-turnfirst-openlow",
     "-600demos-mistakes50",
     "-900demos-mistakes50",
 )
@@ -116,6 +117,10 @@ EXPERTS = {
     ),
     "-300demos-mistakes50-stopclose-needed-turnfirst-top50": (
         f"{STOP_CLOSE}, --grasp-turn needed, --turn-first, --top-mistakes 0.5"
+    ),
+    "-600demos-mistakes50-stopclose-needed-turnfirst-openlow": (
+        f"{STOP_CLOSE}, --grasp-turn needed, --turn-first, --open-low (the miss's empty hand "
+        "opens where it closed, not at the travel height)"
     ),
 }
 # Image size of a collection, where it is not 128 px.
