@@ -1,4 +1,5 @@
-"""A collect setting that a dataset stores: recorded, shown by `data info`, kept by merges."""
+"""Sort's collect settings: a dataset stores them (recorded, shown by `data info`, kept by
+merges), and a cube task's expert refuses them."""
 
 from __future__ import annotations
 
@@ -28,3 +29,17 @@ def assert_setting_is_stored(
         collect(CollectConfig(task="sort", out=out, demos=2, image_size=32, **others))
     with h5py.File(out, "r") as handle:
         assert len(handle["data"]) == 1, "the refused merge left the file as it was"
+
+
+def assert_cube_expert_refuses(**setting: Any) -> None:
+    """Lift's expert refuses a Sort-only expert ``setting`` with a ValueError."""
+    from automa_robot.experts import make_expert
+    from automa_robot.tasks import TaskEnv
+
+    lift = TaskEnv("lift", image_size=32)
+    try:
+        lift.reset(0)
+        with pytest.raises(ValueError, match="applies to the sort tasks"):
+            make_expert(lift, **setting)
+    finally:
+        lift.close()

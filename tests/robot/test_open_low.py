@@ -12,7 +12,7 @@ from automa_robot.dataset import DatasetError
 from automa_robot.episode import draw_miss
 from automa_robot.experts import CLOSED, OPEN, SAFE_Z, make_expert
 from automa_robot.tasks import TaskEnv
-from tests.robot.stored_settings import assert_setting_is_stored
+from tests.robot.stored_settings import assert_cube_expert_refuses, assert_setting_is_stored
 from tests.robot.test_cli_errors import assert_one_line_error, run
 
 SEED = 2
@@ -56,13 +56,7 @@ def test_opening_low_is_refused_where_it_means_nothing(tmp_path: Path) -> None:
         CollectConfig(
             task="sort", out=out, demos=1, mistakes=0.5, open_low=True, dagger=tmp_path / "p.pt"
         )
-    lift = TaskEnv("lift", image_size=32)
-    try:
-        lift.reset(0)
-        with pytest.raises(ValueError, match="applies to the sort tasks"):
-            make_expert(lift, open_low=True)
-    finally:
-        lift.close()
+    assert_cube_expert_refuses(open_low=True)
     result = run(
         "collect", "lift", "--demos", "1", "--out", str(out), "--mistakes", "0.5", "--open-low"
     )

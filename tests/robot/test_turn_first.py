@@ -11,9 +11,8 @@ import pytest
 from automa_robot.collect import CollectConfig
 from automa_robot.dataset import DatasetError
 from automa_robot.episode import run_episode
-from automa_robot.experts import SortExpert, make_expert, wrap_half
-from automa_robot.tasks import TaskEnv
-from tests.robot.stored_settings import assert_setting_is_stored
+from automa_robot.experts import SortExpert, wrap_half
+from tests.robot.stored_settings import assert_cube_expert_refuses, assert_setting_is_stored
 from tests.robot.test_cli_errors import assert_one_line_error, run
 from tests.robot.test_turn_mistakes import closing_yaw
 
@@ -50,13 +49,7 @@ def test_the_expert_turns_in_place_before_it_moves(sort_env) -> None:
 def test_a_turn_first_is_refused_where_it_does_not_apply(tmp_path: Path, sort_env) -> None:
     with pytest.raises(ValueError, match="cannot also fall short"):
         SortExpert(sort_env, short_turn=0.3, turn_first=True)
-    lift = TaskEnv("lift", image_size=32)
-    try:
-        lift.reset(0)
-        with pytest.raises(ValueError, match="applies to the sort tasks"):
-            make_expert(lift, turn_first=True)
-    finally:
-        lift.close()
+    assert_cube_expert_refuses(turn_first=True)
     out = tmp_path / "x.hdf5"
     with pytest.raises(DatasetError, match="leave out --turn-mistakes or --turn-first"):
         CollectConfig(task="sort", out=out, demos=1, turn_first=True, turn_mistakes=0.5)
