@@ -12,7 +12,12 @@ Runs the checkpoint again on the first N trials of an evaluation log whose stage
   where the hand was at the end: over the goal, over another bin compartment, or elsewhere;
 - *gripper*: the share of steps the policy commanded a close after the lift;
 - for a hierarchy with a category module of (empty, held): the steps it said `empty` while
-  the pads were on the object, and what it said when the hand opened on it.
+  the pads were on the object, and what it said when the hand opened on it;
+- with `--window`, the steps from WINDOW before the lift to WINDOW after it (or after the
+  first open, if later): the hand's height, the finger opening and what the pose module
+  read of it, the gripper command of the chunk made that step (its first row and its mean)
+  and the one acted on after the chunks' ensemble, to tell a hand that slipped from one the
+  policy opened, and a flip of the command from a drift.
 A rollout here is not the evaluation's own step for step (another process, another thread
 count), so a logged failure can succeed here; such rows are counted apart.
 """
@@ -21,7 +26,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections import Counter
+from collections import Counter, deque
 from typing import Any
 
 import numpy as np
@@ -31,18 +36,46 @@ NEAR_GOAL_M = 0.04
 HELD = ("empty", "held")
 
 
-def trace_trial(policy: Any, task_env: Any, seed: int) -> dict[str, Any]:
+def _field_module(policy: Any, key: str) -> str | None:
+    """The vector module supervised with the recorded field ``key``, if any."""
+    return next(
+        (
+            h.module
+            for h in policy.plan.heads
+            if h.type == "vector" and getattr(h.supervision, "key", None) == key
+        ),
+        None,
+    )
+
+
+def trace_trial(policy: Any, task_env: Any, seed: int, window: int = 0) -> dict[str, Any]:
     """One rollout on ``seed``: the carry after the first lift."""
     from automa_robot.rollout import grip_position
 
     episode = task_env.reset(seed)
     policy.reset()
+    # The chunk each step adds to the ensemble, read back for the window.
+    chunks: list[np.ndarray] = []
+    ensemble_step = policy.ensemble.step
+
+    def recording_step(chunk: np.ndarray) -> np.ndarray:
+        chunks.append(np.asarray(chunk))
+        return ensemble_step(chunk)
+
+    policy.ensemble.step = recording_step
+    # The hand pose's last value is the finger opening; target_offset (target_offset.py) is
+    # the object from the hand in decimetres.
+    pose_module = _field_module(policy, "robot0_eef_pose")
+    offset_module = _field_module(policy, "target_offset")
+    offset_error_at_open: list[float] | None = None
+    before: deque[dict[str, Any]] = deque(maxlen=window)
+    steps_seen: list[dict[str, Any]] = []
     # A category module of (empty, held) is read each step: what it said while the hand held.
     held_module = next(
         (h.module for h in policy.plan.heads if h.type == "category" and h.classes == HELD),
         None,
     )
-    reading = held_module is not None
+    reading = held_module is not None or bool(window)
     held_said_empty = 0
     said_at_open: str | None = None
     grip_cm: float | None = None
@@ -63,6 +96,33 @@ def trace_trial(policy: Any, task_env: Any, seed: int) -> dict[str, Any]:
         centre = task_env.object_points()[0]
         hand = grip_position(task_env)
         lift = float(centre[2]) - start_height
+        if window:
+            read = (extras.get("vectors") or {}).get(pose_module) if pose_module else None
+            record = {
+                "step": step,
+                "hand_cm": round(float(hand[2] - start_height) * 100.0, 1),
+                "open_cm": round(
+                    float(np.abs(task_env.last_obs["robot0_gripper_qpos"]).sum()) * 100, 2
+                ),
+                "read_open_cm": round(read[-1] * 100, 2) if read else None,
+                "chunk_first": round(float(chunks[-1][0, -1]), 2),
+                "chunk_mean": round(float(chunks[-1][:, -1].mean()), 2),
+                "acted": round(float(action[-1]), 2),
+                "held": bool(task_env.named_object_held()),
+                # The object from the hand (cm, world frame) and what the other vector
+                # modules read, to see which input moved when the command did.
+                "object_from_hand_cm": [round(float(v) * 100.0, 1) for v in centre - hand],
+                "vectors": {
+                    module: [round(v, 3) for v in values]
+                    for module, values in (extras.get("vectors") or {}).items()
+                    if module != pose_module
+                },
+            }
+            last = max(lifted_at or step, opened_while_held_at or 0)
+            if lifted_at is None and lift < LIFT_M:
+                before.append(record)
+            elif step <= last + window:
+                steps_seen.append(record)
         if lifted_at is None and lift >= LIFT_M:
             lifted_at = step
         if lifted_at is not None:
@@ -81,6 +141,16 @@ def trace_trial(policy: Any, task_env: Any, seed: int) -> dict[str, Any]:
             if not closing and was_held and opened_while_held_at is None:
                 opened_while_held_at = step
                 said_at_open = said
+                offset_read = (
+                    record["vectors"].get(offset_module) if window and offset_module else None
+                )
+                if offset_read:
+                    # Read less true, cm: negative z is the object read below where it is.
+                    true_offset = record["object_from_hand_cm"]
+                    offset_error_at_open = [
+                        round(value * 10.0 - true, 1)
+                        for value, true in zip(offset_read, true_offset, strict=True)
+                    ]
             was_held = held
             if dropped_at is None and lift < LIFT_M and np.linalg.norm(hand - centre) > 0.05:
                 dropped_at = step
@@ -90,8 +160,15 @@ def trace_trial(policy: Any, task_env: Any, seed: int) -> dict[str, Any]:
         if task_env.success():
             success = True
             break
+    policy.ensemble.step = ensemble_step
     hand = grip_position(task_env)
+    windowed = (
+        {"window": list(before) + steps_seen, "offset_error_at_open_cm": offset_error_at_open}
+        if window
+        else {}
+    )
     return {
+        **windowed,
         "seed": seed,
         "object": episode.object_names[0],
         "success_here": success,
@@ -151,10 +228,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("eval_log")
     parser.add_argument("out")
     parser.add_argument("--trials", type=int, default=16)
+    parser.add_argument("--skip", type=int, default=0, help="start at this lifted trial")
+    parser.add_argument("--window", type=int, default=0, help="steps each side of the lift")
     args = parser.parse_args(argv)
     logged = logged_trials(args.eval_log)
-    seeds = [t["seed"] for t in logged if t.get("stage") == "lifted"][: args.trials]
-    rows = rerun(args.checkpoint, seeds, args.out, trace_trial)
+    lifted = [t["seed"] for t in logged if t.get("stage") == "lifted"]
+    seeds = lifted[args.skip : args.skip + args.trials]
+    rows = rerun(
+        args.checkpoint,
+        seeds,
+        args.out,
+        lambda policy, task_env, seed: trace_trial(policy, task_env, seed, args.window),
+    )
     for line in summarise(rows):
         print(line)
     return 0
