@@ -61,6 +61,7 @@ DEMO_SUFFIXES = (
     "-600demos-mistakes50-stopclose-needed-turnfirst",
     "-300demos-mistakes50-stopclose-needed-turnfirst-top50",
     "-600demos-mistakes50-stopclose-needed-turnfirst-openlow",
+    "-600demos-mistakes50-stopclose-needed-turnfirst-openlow-dagger1",
     "-600demos-mistakes50",
     "-900demos-mistakes50",
 )
@@ -121,6 +122,10 @@ EXPERTS = {
     "-600demos-mistakes50-stopclose-needed-turnfirst-openlow": (
         f"{STOP_CLOSE}, --grasp-turn needed, --turn-first, --open-low (the miss's empty hand "
         "opens where it closed, not at the travel height)"
+    ),
+    "-600demos-mistakes50-stopclose-needed-turnfirst-openlow-dagger1": (
+        f"{STOP_CLOSE}, --grasp-turn needed, --turn-first, --open-low, + 150 DAgger episodes "
+        "of the policy trained on them (the copies recipe's, 61/100)"
     ),
 }
 # Image size of a collection, where it is not 128 px.
@@ -273,6 +278,13 @@ VARIANTS["-12k-chunk10-offset-missmodules-shift4copies"] = (
 VARIANTS["-12k-chunk10-offset-missmodules-shift4copies-seed1"] = (
     f"{VARIANTS['-12k-chunk10-offset-missmodules-shift4copies']}, training seed 1"
 )
+# The copies recipe with the noise on the finger opening of opening_noise.toml.
+for _seed in ("", "-seed1"):
+    VARIANTS[f"-12k-chunk10-offset-missmodules-shift4copies-opening{_seed}"] = (
+        f"{VARIANTS['-12k-chunk10-offset-missmodules-shift4copies']}, noise on the finger "
+        "opening (mistake_modules_shift4_copies_opening.toml)"
+        + (", training seed 1" if _seed else "")
+    )
 RETRAINED = "-6k-chunk10-retrained"
 # Evaluations of a trained run with other eval settings (another `--ensemble-decay`, or
 # averaged with other runs, below): the run whose training log they show.
