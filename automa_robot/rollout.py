@@ -207,7 +207,8 @@ class Policy:
         self, obs: dict[str, Any], instruction: str, task_env: Any, attention: bool = False
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """(action in the env's units, extras: attention maps, points, categories, vectors,
-        and for an averaged policy each partner's readings)."""
+        the chunk this step added to the ensemble, and for an averaged policy each
+        partner's readings)."""
         chunk, output = self.chunk(obs, instruction, task_env, attention)
         partner_readings: list[dict[str, Any]] = []
         if self.partners:
@@ -220,6 +221,9 @@ class Policy:
             chunk = np.mean(chunks, axis=0)
         action = np.clip(self.ensemble.step(chunk), -1.0, 1.0).astype(np.float32)
         extras = self.readings(output) if attention else {}
+        if attention:
+            # What this step added to the ensemble, beside what was acted on, for traces.
+            extras["chunk"] = chunk
         if partner_readings:
             # Each averaged policy attends on its own, so the video draws every one of them.
             extras["partners"] = partner_readings

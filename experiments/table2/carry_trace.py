@@ -37,15 +37,8 @@ HELD = ("empty", "held")
 
 
 def _field_module(policy: Any, key: str) -> str | None:
-    """The vector module supervised with the recorded field ``key``, if any."""
-    return next(
-        (
-            h.module
-            for h in policy.plan.heads
-            if h.type == "vector" and getattr(h.supervision, "key", None) == key
-        ),
-        None,
-    )
+    """The module labelled `field(key)`, if the policy has one."""
+    return next((h.module for h in policy.plan.heads if h.label == f"field({key})"), None)
 
 
 def trace_trial(policy: Any, task_env: Any, seed: int, window: int = 0) -> dict[str, Any]:
@@ -54,15 +47,6 @@ def trace_trial(policy: Any, task_env: Any, seed: int, window: int = 0) -> dict[
 
     episode = task_env.reset(seed)
     policy.reset()
-    # The chunk each step adds to the ensemble, read back for the window.
-    chunks: list[np.ndarray] = []
-    ensemble_step = policy.ensemble.step
-
-    def recording_step(chunk: np.ndarray) -> np.ndarray:
-        chunks.append(np.asarray(chunk))
-        return ensemble_step(chunk)
-
-    policy.ensemble.step = recording_step
     # The hand pose's last value is the finger opening; target_offset (target_offset.py) is
     # the object from the hand in decimetres.
     pose_module = _field_module(policy, "robot0_eef_pose")
@@ -105,8 +89,8 @@ def trace_trial(policy: Any, task_env: Any, seed: int, window: int = 0) -> dict[
                     float(np.abs(task_env.last_obs["robot0_gripper_qpos"]).sum()) * 100, 2
                 ),
                 "read_open_cm": round(read[-1] * 100, 2) if read else None,
-                "chunk_first": round(float(chunks[-1][0, -1]), 2),
-                "chunk_mean": round(float(chunks[-1][:, -1].mean()), 2),
+                "chunk_first": round(float(extras["chunk"][0, -1]), 2),
+                "chunk_mean": round(float(extras["chunk"][:, -1].mean()), 2),
                 "acted": round(float(action[-1]), 2),
                 "held": bool(task_env.named_object_held()),
                 # The object from the hand (cm, world frame) and what the other vector
@@ -160,7 +144,6 @@ def trace_trial(policy: Any, task_env: Any, seed: int, window: int = 0) -> dict[
         if task_env.success():
             success = True
             break
-    policy.ensemble.step = ensemble_step
     hand = grip_position(task_env)
     windowed = (
         {"window": list(before) + steps_seen, "offset_error_at_open_cm": offset_error_at_open}

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from typing import Any
 
 import h5py
@@ -33,25 +32,17 @@ CM_PER_DM = 10.0
 def report(checkpoint: str, dataset: str, after: int) -> dict[str, Any]:
     """Per step after the lift: Offset's vertical error and the gripper command, held out."""
     from localiser_errors import sample_steps
+    from offset_trace import offset_module
 
     loaded = load_split(checkpoint, dataset, "val")
-    head = next(
-        (
-            h
-            for h in loaded.plan.heads
-            if h.type == "vector" and getattr(h.supervision, "key", None) == "target_offset"
-        ),
-        None,
-    )
-    if head is None:
-        sys.exit(f"{checkpoint}: the run's hierarchy has no module of field(target_offset)")
     policy = loaded.policy
+    module = offset_module(policy)
     offset_mean, offset_std = z_parameters(policy.stats["field/target_offset"])
     width = len(policy.action_mean)
     read, true, grip = [], [], []
     for batch, output in predict(loaded):
-        read.append(output.predictions[head.module].numpy() * offset_std + offset_mean)
-        true.append(batch.labels[head.module].numpy() * offset_std + offset_mean)
+        read.append(output.predictions[module].numpy() * offset_std + offset_mean)
+        true.append(batch.labels[module].numpy() * offset_std + offset_mean)
         chunk = output.predictions[loaded.plan.output].numpy()[:, : width * policy.horizon]
         first = chunk.reshape(len(chunk), policy.horizon, width)[:, 0, -1]
         grip.append(first * policy.action_std[-1] + policy.action_mean[-1])

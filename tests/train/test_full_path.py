@@ -109,7 +109,8 @@ def test_rollout_extras_read_vector_modules_in_their_fields_units(trained: Path)
 
     policy, extras = first_lift_step(trained / "latest.ckpt")
     _, plain = first_lift_step(trained / "latest.ckpt", attention=False)
-    assert "vectors" not in plain  # only traced rollouts pay for the readings
+    assert "vectors" not in plain and "chunk" not in plain  # only traced rollouts pay
+    assert extras["chunk"].shape == (policy.horizon, len(policy.action_mean))
     arm = np.asarray(extras["vectors"]["Arm"])
     assert set(extras["vectors"]) == {"Arm"} and arm.shape == (7,)
     # In metres, not z-units: the hand starts about a metre up, at the field's recorded height.
