@@ -17,7 +17,9 @@ Runs the checkpoint again on the first N trials of an evaluation log whose stage
   first open, if later): the hand's height, the finger opening and what the pose module
   read of it, the gripper command of the chunk made that step (its first row and its mean)
   and the one acted on after the chunks' ensemble, to tell a hand that slipped from one the
-  policy opened, and a flip of the command from a drift.
+  policy opened, and a flip of the command from a drift; and how far each localiser's point
+  lies from the named object's projection into the image (px), to tell an Offset that
+  drifted on its own from one handed a point that stayed behind.
 A rollout here is not the evaluation's own step for step (another process, another thread
 count), so a logged failure can succeed here; such rows are counted apart.
 """
@@ -41,6 +43,28 @@ def _field_module(policy: Any, key: str) -> str | None:
     return next((h.module for h in policy.plan.heads if h.label == f"field({key})"), None)
 
 
+def _projector(task_env: Any) -> Any:
+    """The policy's own camera's projector, at the size its images are read."""
+    from automa_robot.projection import CameraProjector
+
+    size = task_env.image_size
+    return CameraProjector(task_env.env, task_env.camera, size, size)
+
+
+def _localiser_errors(
+    policy: Any, projector: Any, extras: dict[str, Any], centre: np.ndarray
+) -> dict[str, float]:
+    """Per localiser on the policy's own camera: its point's distance (px) from the named
+    object's projection (a wrist localiser is left out: another camera's pixels)."""
+    primary = f"{policy.details.get('camera', 'agentview')}_image"
+    truth = projector.project(np.asarray(centre, dtype=np.float64))
+    return {
+        module: round(float(np.linalg.norm(np.asarray(point) - truth)), 1)
+        for module, point in (extras.get("points") or {}).items()
+        if policy.bindings[policy.localiser_image(module)] == primary
+    }
+
+
 def trace_trial(policy: Any, task_env: Any, seed: int, window: int = 0) -> dict[str, Any]:
     """One rollout on ``seed``: the carry after the first lift."""
     from automa_robot.rollout import grip_position
@@ -60,6 +84,7 @@ def trace_trial(policy: Any, task_env: Any, seed: int, window: int = 0) -> dict[
         None,
     )
     reading = held_module is not None or bool(window)
+    projector = _projector(task_env) if window else None
     held_said_empty = 0
     said_at_open: str | None = None
     grip_cm: float | None = None
@@ -101,6 +126,7 @@ def trace_trial(policy: Any, task_env: Any, seed: int, window: int = 0) -> dict[
                     for module, values in (extras.get("vectors") or {}).items()
                     if module != pose_module
                 },
+                "localiser_error_px": _localiser_errors(policy, projector, extras, centre),
             }
             last = max(lifted_at or step, opened_while_held_at or 0)
             if lifted_at is None and lift < LIFT_M:
