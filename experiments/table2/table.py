@@ -285,6 +285,11 @@ for _seed in ("", "-seed1"):
         "opening (mistake_modules_shift4_copies_opening.toml)"
         + (", training seed 1" if _seed else "")
     )
+# The copies recipe with the wrist camera read by Offset alone.
+VARIANTS["-12k-chunk10-offsetwrist-missmodules-shift4copies"] = (
+    f"{VARIANTS['-12k-chunk10-offset-missmodules-shift4copies']}, + the wrist camera read by "
+    "Offset alone (*_chunk10_offset_wrist.hier)"
+)
 RETRAINED = "-6k-chunk10-retrained"
 # Evaluations of a trained run with other eval settings (another `--ensemble-decay`, or
 # averaged with other runs, below): the run whose training log they show.
