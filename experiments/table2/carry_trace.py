@@ -1,9 +1,10 @@
 """What a Sort policy does with an object it lifted and never carried over its bin.
 
-    python experiments/table2/carry_trace.py CKPT EVAL_LOG OUT.json [--trials N]
+    python experiments/table2/carry_trace.py CKPT EVAL_LOG OUT.json [--trials N] [--stage S]
 
 Runs the checkpoint again on the first N trials of an evaluation log whose stage is
-`lifted` (the same episode seeds) and records, from the step the named object first rose
+`lifted` (or another `--stage`, e.g. `success` for carries to hold the failed ones against;
+the same episode seeds) and records, from the step the named object first rose
 3 cm above where it lay:
 - *held steps*: how long both finger pads stayed on it, and the finger opening (cm) then;
 - *opened*: the first step the policy commanded an open while the pads were on it;
@@ -19,7 +20,9 @@ Runs the checkpoint again on the first N trials of an evaluation log whose stage
   and the one acted on after the chunks' ensemble, to tell a hand that slipped from one the
   policy opened, and a flip of the command from a drift; and how far each localiser's point
   lies from the named object's projection into the image (px), to tell an Offset that
-  drifted on its own from one handed a point that stayed behind.
+  drifted on its own from one handed a point that stayed behind; and the hand's rotation
+  (axis-angle as recorded, before canonical_pose makes it continuous for Arm) and how far
+  the object has tilted from how it stood.
 A rollout here is not the evaluation's own step for step (another process, another thread
 count), so a logged failure can succeed here; such rows are counted apart.
 """
@@ -67,7 +70,8 @@ def _localiser_errors(
 
 def trace_trial(policy: Any, task_env: Any, seed: int, window: int = 0) -> dict[str, Any]:
     """One rollout on ``seed``: the carry after the first lift."""
-    from automa_robot.rollout import grip_position
+    from automa_robot.rollout import eef_pose, grip_position
+    from automa_robot.stages import tilt_deg
 
     episode = task_env.reset(seed)
     policy.reset()
@@ -89,6 +93,7 @@ def trace_trial(policy: Any, task_env: Any, seed: int, window: int = 0) -> dict[
     said_at_open: str | None = None
     grip_cm: float | None = None
     start_height = float(task_env.object_points()[0][2])
+    start_rotation = task_env.named_object_box().rotation
     goal = np.asarray(task_env.goal_point(), dtype=np.float64)
     lifted_at: int | None = None
     held_steps = closing_steps = after = 0
@@ -127,6 +132,10 @@ def trace_trial(policy: Any, task_env: Any, seed: int, window: int = 0) -> dict[
                     if module != pose_module
                 },
                 "localiser_error_px": _localiser_errors(policy, projector, extras, centre),
+                "hand_rotvec": [
+                    round(float(v), 3) for v in eef_pose(task_env, task_env.last_obs)[3:6]
+                ],
+                "object_tilt_deg": round(tilt_deg(start_rotation, task_env.named_object_box()), 1),
             }
             last = max(lifted_at or step, opened_while_held_at or 0)
             if lifted_at is None and lift < LIFT_M:
@@ -232,17 +241,25 @@ def main(argv: list[str] | None = None) -> int:
     """Trace the trials, write OUT.json atomically and print the summary."""
     from grasp_trace import logged_trials, rerun
 
+    from automa_robot.stages import STAGES
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoint")
     parser.add_argument("eval_log")
     parser.add_argument("out")
     parser.add_argument("--trials", type=int, default=16)
-    parser.add_argument("--skip", type=int, default=0, help="start at this lifted trial")
+    parser.add_argument("--skip", type=int, default=0, help="start at this trial of the stage")
     parser.add_argument("--window", type=int, default=0, help="steps each side of the lift")
+    parser.add_argument(
+        "--stage",
+        default="lifted",
+        choices=STAGES,
+        help="the logged stage of the trials run",
+    )
     args = parser.parse_args(argv)
     logged = logged_trials(args.eval_log)
-    lifted = [t["seed"] for t in logged if t.get("stage") == "lifted"]
-    seeds = lifted[args.skip : args.skip + args.trials]
+    chosen = [t["seed"] for t in logged if t.get("stage") == args.stage]
+    seeds = chosen[args.skip : args.skip + args.trials]
     rows = rerun(
         args.checkpoint,
         seeds,
