@@ -139,6 +139,19 @@ def summarise(rows: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def policy_env(policy: Any) -> Any:
+    """A TaskEnv of the policy's task, image size, camera and the extra cameras it reads."""
+    from automa_robot.tasks import TaskEnv
+
+    return TaskEnv(
+        policy.details.get("task", "sort"),
+        "Panda",
+        int(policy.details.get("image_size", 128)),
+        policy.details.get("camera", "agentview"),
+        extra_cameras=policy.extra_cameras(),
+    )
+
+
 def rerun(
     checkpoint: str,
     seeds: list[int],
@@ -150,17 +163,10 @@ def rerun(
 
     from automa_dsl.files import atomic_write_text
     from automa_robot.rollout import Policy
-    from automa_robot.tasks import TaskEnv
 
     torch.set_num_threads(1)
     policy = Policy.load(checkpoint)
-    task_env = TaskEnv(
-        policy.details.get("task", "sort"),
-        "Panda",
-        int(policy.details.get("image_size", 128)),
-        policy.details.get("camera", "agentview"),
-        extra_cameras=policy.extra_cameras(),
-    )
+    task_env = policy_env(policy)
     rows = []
     try:
         for seed in seeds:

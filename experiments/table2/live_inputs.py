@@ -21,21 +21,19 @@ from typing import Any
 
 import h5py
 import numpy as np
+from grasp_trace import policy_env
+from offset_lift import CM_PER_DM, lift_step
 
 from automa_robot.inspect import load_split, predict
 from automa_robot.policy_data import z_parameters
 
-LIFT_M = 0.03
 BEFORE = 6
-CM_PER_DM = 10.0
 
 
 def report(checkpoint: str, dataset: str, demos: int, after: int) -> dict[str, Any]:
     """Per compared step: Offset live and stored (cm), the truth, and the frame difference."""
     from localiser_errors import sample_steps
     from offset_trace import offset_module
-
-    from automa_robot.tasks import TaskEnv
 
     loaded = load_split(checkpoint, dataset, "val", max_demos=demos)
     policy = loaded.policy
@@ -44,22 +42,16 @@ def report(checkpoint: str, dataset: str, demos: int, after: int) -> dict[str, A
     stored = np.concatenate([out.predictions[module].numpy() for _, out in predict(loaded)])
     stored = stored * std + mean
     demo_of, step_of = sample_steps(loaded)
-    details = policy.details
-    camera = details.get("camera", "agentview")
-    task_env = TaskEnv(
-        details["task"], details.get("robot", "Panda"), details.get("image_size", 128), camera
-    )
+    camera = policy.details.get("camera", "agentview")
+    task_env = policy_env(policy)
     steps: list[dict[str, Any]] = []
     try:
         with h5py.File(dataset, "r") as handle:
             for index, record in enumerate(loaded.records):
                 group = handle["data"][record.name]
-                names = json.loads(group.attrs["object_names"])
-                height = group["labels/object_pos"][:, names.index(record.slots["object"]), 2]
-                lifted = np.flatnonzero(height - height[0] >= LIFT_M)
-                if lifted.size == 0:
+                lift = lift_step(group, record.slots["object"])
+                if lift is None:
                     continue
-                lift = int(lifted[0])
                 states = group["states"][:]
                 task_env.reset(int(group.attrs["seed"]))
                 sim = task_env.env.sim

@@ -29,6 +29,14 @@ LIFT_M = 0.03
 CM_PER_DM = 10.0
 
 
+def lift_step(group: h5py.Group, object_name: str) -> int | None:
+    """The first step of a stored demo where ``object_name`` is LIFT_M above where it lay."""
+    names = json.loads(group.attrs["object_names"])
+    height = group["labels/object_pos"][:, names.index(object_name), 2]
+    lifted = np.flatnonzero(height - height[0] >= LIFT_M)
+    return int(lifted[0]) if lifted.size else None
+
+
 def report(checkpoint: str, dataset: str, after: int) -> dict[str, Any]:
     """Per step after the lift: Offset's vertical error and the gripper command, held out."""
     from localiser_errors import sample_steps
@@ -54,16 +62,14 @@ def report(checkpoint: str, dataset: str, after: int) -> dict[str, Any]:
     with h5py.File(dataset, "r") as handle:
         for index, record in enumerate(loaded.records):
             group = handle["data"][record.name]
-            names = json.loads(group.attrs["object_names"])
-            height = group["labels/object_pos"][:, names.index(record.slots["object"]), 2]
             held = group["labels/held"][:]
-            lifted = np.flatnonzero(height - height[0] >= LIFT_M)
-            if lifted.size == 0:
+            lift = lift_step(group, record.slots["object"])
+            if lift is None:
                 continue
             mine = np.flatnonzero(demo_of == index)
             by_step = {int(step_of[row]): row for row in mine}
             for k in range(after + 1):
-                step = int(lifted[0]) + k
+                step = lift + k
                 if step in by_step and held[step]:
                     row = by_step[step]
                     rows[k]["error"].append(float(read_all[row, 2] - true_all[row, 2]) * CM_PER_DM)
