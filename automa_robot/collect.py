@@ -69,6 +69,7 @@ class CollectConfig:
     turn_first: bool = False  # Sort's expert turns to its grasp yaw in place before moving
     top_mistakes: float = 0.0  # share of Sort episodes whose first descent lands on the top
     open_low: bool = False  # Sort's deliberate miss opens where it closed, before rising
+    grasp_jitter: float = 0.0  # share of Sort episodes whose first grasp closes off-centre
     # A checkpoint that drives every episode while the state-reactive expert labels it
     # (DAgger); every episode is kept, failed ones most of all.
     dagger: Path | None = None
@@ -112,6 +113,10 @@ class CollectConfig:
             raise DatasetError(
                 f"top mistakes is a share of episodes in [0, 1], got {self.top_mistakes}"
             )
+        if not 0.0 <= self.grasp_jitter <= 1.0:
+            raise DatasetError(
+                f"grasp jitter is a share of episodes in [0, 1], got {self.grasp_jitter}"
+            )
         # Settings of Sort's expert, with why they mean nothing to the cube tasks.
         sort_only = {
             "--grasp-turn": (self.grasp_turn != "mesh", "whose objects differ in symmetry"),
@@ -119,6 +124,7 @@ class CollectConfig:
             "--turn-first": (self.turn_first, "whose grasps turn the hand"),
             "--top-mistakes": (bool(self.top_mistakes), "whose objects are tall enough to land on"),
             "--open-low": (self.open_low, "whose misses rise to a travel height first"),
+            "--grasp-jitter": (bool(self.grasp_jitter), "whose grasps can hold off-centre"),
         }
         if task_spec(self.task).family != "sort":
             for flag, (given, why) in sort_only.items():
@@ -146,6 +152,11 @@ class CollectConfig:
             raise DatasetError(
                 "--open-low sets where the deliberate miss opens, and with --mistakes 0 "
                 "there is none; add --mistakes P or leave out --open-low"
+            )
+        if self.grasp_jitter and self.dagger is not None:
+            raise DatasetError(
+                "--grasp-jitter sets the scripted expert's first grasp; with --dagger the "
+                "policy drives; leave it out"
             )
         if self.open_low and self.dagger is not None:
             raise DatasetError(
@@ -236,6 +247,7 @@ def dataset_meta(config: CollectConfig) -> DatasetMeta:
         config.turn_first,
         config.top_mistakes,
         config.open_low,
+        config.grasp_jitter,
     )
 
 
@@ -289,6 +301,7 @@ def _run_attempt(episode: int) -> Attempt:
             config.turn_first,
             config.top_mistakes,
             config.open_low,
+            config.grasp_jitter,
         )
     demo.episode.extra["episode"] = episode
     kept = demo.success or config.dagger is not None
@@ -333,6 +346,7 @@ def _check_compatible(out: Path, meta: DatasetMeta, dagger: bool = False) -> Dat
             "turn_first",
             "top_mistakes",
             "open_low",
+            "grasp_jitter",
         ]
     for name in names:
         if getattr(have, name) != getattr(meta, name):

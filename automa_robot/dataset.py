@@ -57,6 +57,7 @@ class DatasetMeta:
     turn_first: bool = False  # Sort's expert turned to its grasp yaw in place before moving
     top_mistakes: float = 0.0  # share of Sort episodes whose first descent lands on the top
     open_low: bool = False  # Sort's deliberate miss opened where it closed, before rising
+    grasp_jitter: float = 0.0  # share of Sort episodes whose first grasp closed off-centre
 
     def as_attrs(self) -> dict[str, Any]:
         """The ``data`` group's attributes for this meta."""
@@ -75,6 +76,7 @@ class DatasetMeta:
             "turn_first": self.turn_first,
             "top_mistakes": self.top_mistakes,
             "open_low": self.open_low,
+            "grasp_jitter": self.grasp_jitter,
         }
 
 
@@ -173,6 +175,7 @@ def read_meta(handle: Any) -> DatasetMeta:
         turn_first=bool(attrs.get("turn_first", False)),
         top_mistakes=float(attrs.get("top_mistakes", 0.0)),
         open_low=bool(attrs.get("open_low", False)),
+        grasp_jitter=float(attrs.get("grasp_jitter", 0.0)),
     )
 
 
@@ -290,6 +293,7 @@ def _summarise(path: Path) -> dict[str, Any]:
             "turn_first": meta.turn_first,
             "top_mistakes": meta.top_mistakes,
             "open_low": meta.open_low,
+            "grasp_jitter": meta.grasp_jitter,
             "env_name": meta.env_args.get("env_name"),
             "demos": len(names),
             "total_steps": int(data.attrs.get("total", sum(lengths))),

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from automa_robot.experts import TopLanding, make_expert
+from automa_robot.experts import GraspJitter, TopLanding, make_expert
 from automa_robot.projection import CameraProjector
 from automa_robot.tasks import Episode, TaskEnv
 
@@ -123,6 +123,7 @@ NOISE_STREAM = 0x6E6F  # keeps the noise independent of the scene the episode se
 MISTAKE_STREAM = 0x6D69  # and the mistakes independent of both
 TURN_MISTAKE_STREAM = 0x7475  # and the short turns independent of all three
 TOP_MISTAKE_STREAM = 0x746F  # and the landings on the top independent of all four
+JITTER_STREAM = 0x6A69  # and the jittered grasps independent of all five
 # How far beside its target (the bottom cube, or the object to grasp) a deliberate miss
 # goes: the misses trained policies make.
 MISS_RANGE_M = (0.03, 0.07)
@@ -136,6 +137,11 @@ SHORT_TURN_RANGE = (0.0, 0.6)
 TOP_OVERSHOOT_RANGE_M = (0.003, 0.015)
 TOP_TURN_ERROR_RANGE = (np.radians(25.0), np.radians(50.0))
 TOP_TURNED_SHARE = 0.5
+# How far off the object's centre (metres) and off its grasp yaw (radians) a jittered grasp
+# closes: where Sort's policies hold what they lift, in the states they drove to, the hand is
+# a median 0.8-1.2 cm off the centre (0.1-0.4 in the expert's demos), up to 2-2.6.
+JITTER_OFFSET_RANGE_M = (0.005, 0.02)
+JITTER_TURN_MAX = np.radians(12.0)
 
 
 class ActionNoise:
@@ -191,6 +197,17 @@ def draw_top_landing(seed: int, top_mistakes: float) -> TopLanding | None:
     return TopLanding(side, overshoot, turn_error if turned else 0.0)
 
 
+def draw_grasp_jitter(seed: int, grasp_jitter: float) -> GraspJitter | None:
+    """With probability ``grasp_jitter``, how far off an episode's first grasp closes."""
+    rng = np.random.default_rng([seed, JITTER_STREAM])
+    if grasp_jitter <= 0 or rng.random() >= grasp_jitter:
+        return None
+    angle = rng.uniform(0.0, 2 * np.pi)
+    radius = rng.uniform(*JITTER_OFFSET_RANGE_M)
+    offset = (float(radius * np.cos(angle)), float(radius * np.sin(angle)))
+    return GraspJitter(offset, float(rng.uniform(-JITTER_TURN_MAX, JITTER_TURN_MAX)))
+
+
 def run_episode(
     task_env: TaskEnv,
     seed: int,
@@ -201,6 +218,7 @@ def run_episode(
     turn_first: bool = False,
     top_mistakes: float = 0.0,
     open_low: bool = False,
+    grasp_jitter: float = 0.0,
 ) -> Demo:
     """Reset to ``seed``, run the expert to its end or the step limit, and record everything.
 
@@ -216,7 +234,9 @@ def run_episode(
     ``top_mistakes`` (a probability) Sort's first descent comes down off the centre, one
     finger onto the object's top, and rises when it rests there; only the rise is learnt.
     With ``open_low`` Sort's deliberate miss opens the empty hand where it closed, before
-    it rises.
+    it rises. With ``grasp_jitter`` (a probability) Sort's first grasp closes 0.5-2 cm off
+    the object's centre and up to 12 degrees off its yaw; when it holds, the rise and the
+    carry are learnt, and its approach is left out as a miss is.
     """
     episode = task_env.reset(seed)
     recorder = EpisodeRecorder(task_env)
@@ -229,6 +249,7 @@ def run_episode(
         turn_first,
         draw_top_landing(seed, top_mistakes),
         open_low,
+        draw_grasp_jitter(seed, grasp_jitter),
     )
     noise = ActionNoise(action_noise, seed) if action_noise > 0 else None
     obs = task_env.last_obs
@@ -241,6 +262,6 @@ def run_episode(
         recorder.act(action, reward)
         if noise is not None:
             recorder.executed(executed)
-        if mistakes > 0 or turn_mistakes > 0 or top_mistakes > 0:
+        if mistakes > 0 or turn_mistakes > 0 or top_mistakes > 0 or grasp_jitter > 0:
             recorder.imitate(expert.imitate)
     return Demo(episode=episode, success=task_env.success(), arrays=recorder.arrays())

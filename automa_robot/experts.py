@@ -281,6 +281,14 @@ class TopLanding:
     turn_error: float  # radians off the grasp yaw, for an object the grasp must turn for
 
 
+@dataclass(frozen=True)
+class GraspJitter:
+    """A deliberately imprecise grasp that still holds: off the object's centre, turned off."""
+
+    offset: tuple[float, float]  # (x, y) metres from the object's centre where the hand closes
+    turn_error: float  # radians off the grasp yaw
+
+
 class SortExpert(WaypointExpert):
     """Pick the named object top-down across its narrow side, carry it high, drop it in place."""
 
@@ -295,6 +303,7 @@ class SortExpert(WaypointExpert):
         turn_first: bool = False,
         top_landing: TopLanding | None = None,
         open_low: bool = False,
+        jitter: GraspJitter | None = None,
     ) -> None:
         super().__init__(task_env)
         if grasp_turn not in GRASP_TURNS:
@@ -316,6 +325,8 @@ class SortExpert(WaypointExpert):
         self.top_landing = top_landing
         # Open the empty hand of the deliberate miss where it closed, not at travel height.
         self.open_low = open_low
+        # Close the first grasp off the centre and turned off, as cloned policies grip.
+        self.jitter = jitter
         self.target = self.env.target_index
         self.name = SORT_OBJECTS[self.target]
         self.obj = self.env.objects[self.target]
@@ -412,16 +423,23 @@ class SortExpert(WaypointExpert):
         turn in place is learnt: the approach shows a turn left short, the way back from
         which is what a policy needs and the expert's own approaches never show.
         """
+        jitter = self.jitter
         for _ in range(self.attempts):
             pos = self.env.object_pos(self.target)
             yaw = self.grasp_yaw()
             grip_z = self.grip_height(pos)
             self.grip = OPEN
+            if jitter is not None:
+                # Only a jittered grasp that holds is learnt from, from its rise on: the
+                # carry of an object gripped as a policy grips it. Its approach is not.
+                self.imitate = False
+                pos = pos + np.array([jitter.offset[0], jitter.offset[1], 0.0])
+                yaw += jitter.turn_error
             above = np.array([pos[0], pos[1], SAFE_Z])
             if short_yaw is not None:
                 self.imitate = False
                 yield from self.move(above, short_yaw, tol=0.015)
-                self.imitate = True
+                self.imitate = jitter is None
                 yield from self.turn(self.eef_pos(), yaw)
                 short_yaw = None
             if self.turn_first:
@@ -434,12 +452,22 @@ class SortExpert(WaypointExpert):
                 np.array([pos[0], pos[1], grip_z]), yaw, tol=0.007, max_steps=60, stall_m=0.0015
             )
             yield from self.hold(self.eef_pos(), yaw, CLOSED, 12)
+            if jitter is not None and self.grasping(self.obj):
+                self.imitate = True
             up = self.eef_pos()
             up[2] = SAFE_Z
             yield from self.move(up, yaw, tol=0.02, max_steps=60)
             if self.grasping(self.obj) and self.env.object_pos(self.target)[2] > pos[2] + 0.05:
+                # A jittered grasp whose pads settled on the object only on the way up still
+                # holds it: its carry is learnt, though its rise was not.
+                self.imitate = True
                 return
             yield from self.hold(self.eef_pos(), yaw, OPEN, 8)
+            if jitter is not None:
+                # The jittered grasp slipped: its rise and opening stay unlearnt, and the
+                # next attempt is the expert's own.
+                self.imitate = True
+                jitter = None
 
     def plan(self) -> Iterator[Action]:
         short_yaw = self.short_yaw()
@@ -476,6 +504,7 @@ def make_expert(
     turn_first: bool = False,
     top_landing: TopLanding | None = None,
     open_low: bool = False,
+    jitter: GraspJitter | None = None,
 ) -> WaypointExpert:
     """The scripted expert for ``task_env``'s task, set up for its current episode.
 
@@ -485,13 +514,17 @@ def make_expert(
     share of its turn Sort's first approach makes on purpose (SortExpert.pick); with
     ``turn_first`` Sort's expert turns to its grasp yaw in place before it moves; with
     ``top_landing`` its first descent lands one finger on the object's top (land_on_top);
-    with ``open_low`` its deliberate miss opens where it closed (miss_grasp).
+    with ``open_low`` its deliberate miss opens where it closed (miss_grasp); with ``jitter``
+    its first grasp closes off the centre and turned off (SortExpert.pick).
     """
     if task_env.spec.family == "sort":
-        return SortExpert(task_env, miss, grasp_turn, short_turn, turn_first, top_landing, open_low)
-    if short_turn is not None or turn_first or top_landing is not None or open_low:
+        return SortExpert(
+            task_env, miss, grasp_turn, short_turn, turn_first, top_landing, open_low, jitter
+        )
+    sort_only = (short_turn, top_landing, jitter)
+    if any(item is not None for item in sort_only) or turn_first or open_low:
         raise ValueError(
-            "a short turn, a turn first, a landing on the top or an opening low applies to "
-            "the sort tasks"
+            "a short turn, a turn first, a landing on the top, an opening low or a jittered "
+            "grasp applies to the sort tasks"
         )
     return CubeExpert(task_env, miss)

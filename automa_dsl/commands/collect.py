@@ -94,6 +94,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "shows a closed hand opening at the height objects are carried at",
     )
     parser.add_argument(
+        "--grasp-jitter",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="sort tasks: share of demos whose expert's first grasp closes 0.5-2 cm off the "
+        "object's centre and up to 12 degrees off its yaw, as cloned policies grip; when it "
+        "holds, the controller learns the rise and the carry from it, not its approach "
+        "(default 0)",
+    )
+    parser.add_argument(
         "--dagger",
         type=Path,
         metavar="CKPT",
@@ -148,6 +158,7 @@ def run(args: argparse.Namespace) -> int:
             turn_first=args.turn_first,
             top_mistakes=args.top_mistakes,
             open_low=args.open_low,
+            grasp_jitter=args.grasp_jitter,
             dagger=args.dagger,
             expert_share=args.expert_share,
         )

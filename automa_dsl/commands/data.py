@@ -91,6 +91,12 @@ def run_info(args: argparse.Namespace) -> int:
             "first comes down off the centre onto the object's top, then rises; training "
             "skips the descent (`labels/imitate`)"
         )
+    if summary.get("grasp_jitter"):
+        print(
+            f"  collected with grasp jitter {summary['grasp_jitter']:g}: that share of demos "
+            "first grasps off the centre and turned off; training skips its approach "
+            "(`labels/imitate`)"
+        )
     if summary.get("open_low"):
         print("  expert opens low: its deliberate miss opens where it closed, before it rises")
     if summary.get("turn_first"):
