@@ -171,7 +171,8 @@ def run(args: argparse.Namespace) -> int:
         except DatasetError as error:
             raise CommandError(str(error)) from None
     bar = None
-    if not args.no_progress and not args.json:
+    # The bar is on stderr, so it stays beside --json as train's and eval's do.
+    if not args.no_progress:
         from tqdm import tqdm
 
         bar = tqdm(total=config.demos, unit="demo", desc=args.task, dynamic_ncols=True)

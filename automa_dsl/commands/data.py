@@ -125,7 +125,7 @@ def run_add_camera(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise CommandError("--workers must be at least 1")
     bars: list[Any] = []  # made at the first rendered demo, so errors print on a clean line
-    show = not args.no_progress and not args.json
+    show = not args.no_progress  # on stderr, beside --json's report on stdout
 
     def progress(done: int, total: int) -> None:
         if not show:

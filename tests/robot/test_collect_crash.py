@@ -120,6 +120,7 @@ def test_rerun_of_a_complete_file_adds_nothing(datasets, tmp_path):
     completed = subprocess.run(command, capture_output=True, timeout=120)
     assert completed.returncode == 0, completed.stderr.decode()
     assert b'"attempts": 0' in completed.stdout
+    assert b"lift: " in completed.stderr, "the progress bar stays on stderr beside --json"
     assert out.read_bytes() == before
 
 
