@@ -47,8 +47,10 @@ Z, OPENING = 2, 6  # where the EE input (robot0_eef_pose) holds the hand's heigh
 
 def _episodes(dataset: str, kind: str, among: set[str] | None) -> list[str]:
     """Names of the dataset's demos of `kind`: expert demos, the policy's own, or both."""
+    from automa_robot.dataset import demo_names
+
     with h5py.File(dataset, "r") as handle:
-        names = list(handle["data"].keys())
+        names = demo_names(handle)  # in index order, so that --demos takes the first
         is_policy = {name: "policy" in handle["data"][name].attrs for name in names}
     wanted = [n for n in names if among is None or n in among]
     if kind == "both":

@@ -62,6 +62,7 @@ DEMO_SUFFIXES = (
     "-300demos-mistakes50-stopclose-needed-turnfirst-top50",
     "-600demos-mistakes50-stopclose-needed-turnfirst-openlow",
     "-600demos-mistakes50-stopclose-needed-turnfirst-openlow-dagger1",
+    "-600demos-mistakes50-stopclose-needed-turnfirst-openlow-jitter50",
     "-600demos-mistakes50",
     "-900demos-mistakes50",
 )
@@ -126,6 +127,10 @@ EXPERTS = {
     "-600demos-mistakes50-stopclose-needed-turnfirst-openlow-dagger1": (
         f"{STOP_CLOSE}, --grasp-turn needed, --turn-first, --open-low, + 150 DAgger episodes "
         "of the policy trained on them (the copies recipe's, 61/100)"
+    ),
+    "-600demos-mistakes50-stopclose-needed-turnfirst-openlow-jitter50": (
+        f"{STOP_CLOSE}, --grasp-turn needed, --turn-first, --open-low, --grasp-jitter 0.5 "
+        "(half the first grasps close 0.5-2 cm off the centre and up to 12 degrees off the yaw)"
     ),
 }
 # Image size of a collection, where it is not 128 px.
