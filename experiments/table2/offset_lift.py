@@ -37,9 +37,31 @@ def lift_step(group: h5py.Group, object_name: str) -> int | None:
     return int(lifted[0]) if lifted.size else None
 
 
+def held_after_lift(loaded: Any, dataset: str, after: int) -> dict[int, list[tuple[int, str]]]:
+    """For each k in 0..after: (sample row, named object) of the loaded demos whose hand still
+    holds the object k steps after the lift."""
+    from localiser_errors import sample_steps
+
+    demo_of, step_of = sample_steps(loaded)
+    picked: dict[int, list[tuple[int, str]]] = {k: [] for k in range(after + 1)}
+    with h5py.File(dataset, "r") as handle:
+        for index, record in enumerate(loaded.records):
+            group = handle["data"][record.name]
+            held = group["labels/held"][:]
+            named = record.slots["object"]
+            lift = lift_step(group, named)
+            if lift is None:
+                continue
+            by_step = {int(step_of[row]): int(row) for row in np.flatnonzero(demo_of == index)}
+            for k in range(after + 1):
+                step = lift + k
+                if step in by_step and held[step]:
+                    picked[k].append((by_step[step], named))
+    return picked
+
+
 def report(checkpoint: str, dataset: str, after: int) -> dict[str, Any]:
     """Per step after the lift: Offset's vertical error and the gripper command, held out."""
-    from localiser_errors import sample_steps
     from offset_trace import offset_module
 
     loaded = load_split(checkpoint, dataset, "val")
@@ -55,25 +77,13 @@ def report(checkpoint: str, dataset: str, after: int) -> dict[str, Any]:
         first = chunk.reshape(len(chunk), policy.horizon, width)[:, 0, -1]
         grip.append(first * policy.action_std[-1] + policy.action_mean[-1])
     read_all, true_all, grip_all = np.concatenate(read), np.concatenate(true), np.concatenate(grip)
-    demo_of, step_of = sample_steps(loaded)
     rows: dict[int, dict[str, list[float]]] = {
         k: {"error": [], "grip": []} for k in range(after + 1)
     }
-    with h5py.File(dataset, "r") as handle:
-        for index, record in enumerate(loaded.records):
-            group = handle["data"][record.name]
-            held = group["labels/held"][:]
-            lift = lift_step(group, record.slots["object"])
-            if lift is None:
-                continue
-            mine = np.flatnonzero(demo_of == index)
-            by_step = {int(step_of[row]): row for row in mine}
-            for k in range(after + 1):
-                step = lift + k
-                if step in by_step and held[step]:
-                    row = by_step[step]
-                    rows[k]["error"].append(float(read_all[row, 2] - true_all[row, 2]) * CM_PER_DM)
-                    rows[k]["grip"].append(float(grip_all[row]))
+    for k, held_rows in held_after_lift(loaded, dataset, after).items():
+        for row, _ in held_rows:
+            rows[k]["error"].append(float(read_all[row, 2] - true_all[row, 2]) * CM_PER_DM)
+            rows[k]["grip"].append(float(grip_all[row]))
     return {
         "checkpoint": checkpoint,
         "dataset": dataset,

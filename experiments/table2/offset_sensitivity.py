@@ -30,7 +30,7 @@ from typing import Any
 
 import h5py
 import numpy as np
-from offset_lift import CM_PER_DM, lift_step
+from offset_lift import CM_PER_DM, held_after_lift
 
 from automa_robot.inspect import SplitDemos, load_split
 from automa_robot.policy_data import read_demos, records_to_samples, z_parameters
@@ -104,7 +104,6 @@ def _median(values: np.ndarray) -> float | None:
 def report(loaded: SplitDemos, dataset: str, after: int) -> dict[str, Any]:
     """Per step after the lift: Offset's vertical error and its change with hand height and
     finger opening, over the episodes still holding."""
-    from localiser_errors import sample_steps
     from offset_trace import offset_module
 
     policy = loaded.policy
@@ -115,24 +114,10 @@ def report(loaded: SplitDemos, dataset: str, after: int) -> dict[str, Any]:
     raise_shift, widen_shift = np.zeros(width), np.zeros(width)
     raise_shift[Z] = HAND_RAISE_M / ee_std[Z]
     widen_shift[OPENING] = OPENING_WIDEN_M / ee_std[OPENING]
-    demo_of, step_of = sample_steps(loaded)
-    picked: dict[int, list[int]] = {k: [] for k in range(after + 1)}
-    objects: dict[int, list[str]] = {k: [] for k in range(after + 1)}
-    with h5py.File(dataset, "r") as handle:
-        for index, record in enumerate(loaded.records):
-            group = handle["data"][record.name]
-            held = group["labels/held"][:]
-            lift = lift_step(group, record.slots["object"])
-            if lift is None:
-                continue
-            by_step = {int(step_of[row]): int(row) for row in np.flatnonzero(demo_of == index)}
-            for k in range(after + 1):
-                step = lift + k
-                if step in by_step and held[step]:
-                    picked[k].append(by_step[step])
-                    objects[k].append(record.slots["object"])
+    held = held_after_lift(loaded, dataset, after)
     rows: dict[str, Any] = {}
-    for k, chosen in picked.items():
+    for k, held_rows in held.items():
+        chosen = [row for row, _ in held_rows]
         if not chosen:
             rows[str(k)] = {"episodes": 0}
             continue
@@ -140,7 +125,7 @@ def report(loaded: SplitDemos, dataset: str, after: int) -> dict[str, Any]:
         raised = _offset_z(loaded, module, chosen, raise_shift)[0]
         widened = _offset_z(loaded, module, chosen, widen_shift)[0]
         error = read - true
-        centred_kind = ~np.isin(objects[k], list(UNCENTRED))
+        centred_kind = ~np.isin([named for _, named in held_rows], list(UNCENTRED))
         gripped_off = centred_kind & (off_centre > OFF_CENTRE_CM)
         centred = centred_kind & (off_centre <= OFF_CENTRE_CM)
         rows[str(k)] = {
