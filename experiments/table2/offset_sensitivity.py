@@ -32,7 +32,7 @@ import h5py
 import numpy as np
 from offset_lift import CM_PER_DM, held_after_lift
 
-from automa_robot.inspect import SplitDemos, load_split
+from automa_robot.inspect import SplitDemos
 from automa_robot.policy_data import read_demos, records_to_samples, z_parameters
 
 HAND_RAISE_M = 0.01
@@ -62,25 +62,29 @@ def load(
     checkpoint: str, dataset: str, split: str, kind: str, demos: int | None, split_of: str | None
 ) -> SplitDemos:
     """The policy and the chosen episodes of `dataset`, normalised as the run was trained."""
+    from automa_robot.rollout import Policy
     from compiler.checkpoint import read_checkpoint
 
-    base = load_split(checkpoint, dataset, split if split_of is None else "all", max_demos=1)
+    policy = Policy.load(checkpoint)
     among = None
     if split == "val":
-        owner = base.policy if split_of is None else load_split(split_of, dataset, "val", 1).policy
+        owner = policy if split_of is None else Policy.load(split_of)
         among = set(owner.details.get("val_demos", []))
     names = _episodes(dataset, kind, among)[:demos]
     if not names:
         raise SystemExit(f"offset_sensitivity.py: {dataset} has no {kind} episodes in {split}")
     hierarchy = read_checkpoint(checkpoint).hierarchy
-    records, _, _ = read_demos(Path(dataset), hierarchy, base.plan, None, None, names=names)
-    samples = records_to_samples(records, base.plan, base.policy.stats)
-    return SplitDemos(base.policy, base.plan, records, samples, split)
+    records, _, _ = read_demos(Path(dataset), hierarchy, policy.plan, None, None, names=names)
+    samples = records_to_samples(records, policy.plan, policy.stats)
+    return SplitDemos(policy, policy.plan, records, samples, split)
 
 
-def _offset_z(loaded: SplitDemos, module: str, rows: list[int], ee_shift: np.ndarray) -> Any:
-    """The vertical Offset reading and truth (cm) of `rows`, with `ee_shift` (z-units) added
-    to EE, and the truth's horizontal length (cm): how far off the centre the hand holds."""
+def _offset_readings(
+    loaded: SplitDemos, module: str, rows: list[int], ee_shifts: list[np.ndarray]
+) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+    """The vertical Offset reading (cm) of `rows` with each of `ee_shifts` (z-units) added to
+    EE, the true vertical offset (cm), and its horizontal length: how far off the centre the
+    hand holds."""
     import torch
 
     from compiler.batch import make_batch
@@ -90,11 +94,14 @@ def _offset_z(loaded: SplitDemos, module: str, rows: list[int], ee_shift: np.nda
     ee_name = next(i.name for i in loaded.plan.inputs if i.type.kind == "vector")
     ee = batch.inputs[ee_name]
     assert isinstance(ee, torch.Tensor)
-    batch.inputs[ee_name] = ee + torch.from_numpy(ee_shift.astype(np.float32))
-    with torch.no_grad():
-        read = loaded.policy.model(batch.inputs).predictions[module].numpy()
+    readings = []
+    for shift in ee_shifts:
+        inputs = {**batch.inputs, ee_name: ee + torch.from_numpy(shift.astype(np.float32))}
+        with torch.no_grad():
+            read = loaded.policy.model(inputs).predictions[module].numpy()
+        readings.append((read[:, Z] * std[Z] + mean[Z]) * CM_PER_DM)
     true = (batch.labels[module].numpy() * std + mean) * CM_PER_DM
-    return (read[:, Z] * std[Z] + mean[Z]) * CM_PER_DM, true[:, Z], np.hypot(*true[:, :2].T)
+    return readings, true[:, Z], np.hypot(*true[:, :2].T)
 
 
 def _median(values: np.ndarray) -> float | None:
@@ -121,9 +128,8 @@ def report(loaded: SplitDemos, dataset: str, after: int) -> dict[str, Any]:
         if not chosen:
             rows[str(k)] = {"episodes": 0}
             continue
-        read, true, off_centre = _offset_z(loaded, module, chosen, np.zeros(width))
-        raised = _offset_z(loaded, module, chosen, raise_shift)[0]
-        widened = _offset_z(loaded, module, chosen, widen_shift)[0]
+        shifts = [np.zeros(width), raise_shift, widen_shift]
+        (read, raised, widened), true, off_centre = _offset_readings(loaded, module, chosen, shifts)
         error = read - true
         centred_kind = ~np.isin([named for _, named in held_rows], list(UNCENTRED))
         gripped_off = centred_kind & (off_centre > OFF_CENTRE_CM)
